@@ -43,10 +43,9 @@ class CaseRun:
 
 
 def _jnp_tree(tree):
-    import jax
-    import jax.numpy as jnp
+    from rfpt_jax.params import as_arrays
 
-    return jax.tree.map(lambda v: jnp.asarray(v, dtype=float), dict(tree))
+    return as_arrays(tree)
 
 
 def case_params(base: Mapping[str, Any], overrides: Mapping[str, float]) -> dict[str, Any]:

@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rfpt_jax.params import as_arrays
+
 if TYPE_CHECKING:
     from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings
 
@@ -47,7 +49,7 @@ class Series:
 
 def tracking_errors(exp: Experiment, t: Any, states: Any, params: Mapping[str, Any]) -> np.ndarray:
     """``exp.error_fn`` vmapped over saved times and states: shape ``(T, n_errors)``."""
-    p = jax.tree.map(lambda v: jnp.asarray(v, dtype=float), dict(params))
+    p = as_arrays(params)
     e = jax.vmap(exp.error_fn, in_axes=(0, 0, None))(jnp.asarray(t), jnp.asarray(states), p)
     return np.asarray(e).reshape(len(t), -1)
 

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from rfpt_jax.params import ParameterPathError, get_path
+from rfpt_jax.params import ParameterPathError, as_arrays, get_path, replace_leaf
 from rfpt_jax.stability import DEFAULT_TOLERANCE, classify
 
 #: metric variables of a sweep result (float unless listed in ``BOOL_VARS``)
@@ -154,6 +154,76 @@ def resolve_path(exp, controller: str, name: str) -> str:
     return name
 
 
+@dataclass(frozen=True)
+class RunSection:
+    """The part of a sweep or tune config that says what to simulate and for how long."""
+
+    experiment: str
+    controller: str
+    horizon: float
+    window: tuple[float, float]
+    dt_cycle: float
+    substeps: int
+
+
+def parse_run_section(
+    source: Mapping[str, Any], error: type[ValueError] = SweepConfigError
+) -> RunSection:
+    """``experiment``, ``controller``, ``horizon``, ``dt_cycle``, ``substeps``, ``window`` of a
+    config (defaults: the experiment's settings); problems raise ``error``."""
+    from rfpt_jax.experiments import EXPERIMENTS
+
+    name = source.get("experiment")
+    if name not in EXPERIMENTS:
+        raise error(
+            f"experiment: unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}"
+        )
+    exp = EXPERIMENTS[name]
+    controller = source.get("controller")
+    if controller not in exp.controllers:
+        raise error(
+            f"controller: unknown controller {controller!r} for {name}; "
+            f"known: {', '.join(exp.controllers)}"
+        )
+    s = exp.settings
+    try:
+        horizon = _number(source.get("horizon", s.horizon), "horizon")
+        dt = _number(source.get("dt_cycle", s.dt_cycle), "dt_cycle")
+    except SweepConfigError as e:
+        raise error(str(e)) from None
+    for key, value in (("horizon", horizon), ("dt_cycle", dt)):
+        if value <= 0:
+            raise error(f"{key}: must be positive, got {value}")
+    substeps = source.get("substeps", s.substeps)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise error(f"substeps: must be a positive integer, got {substeps!r}")
+    window = source.get("window", [min(s.window_start, horizon / 2), horizon])
+    if not isinstance(window, list) or len(window) != 2:
+        raise error("window: expected [start, end] in seconds")
+    try:
+        w0, w1 = (_number(v, "window") for v in window)
+    except SweepConfigError as e:
+        raise error(str(e)) from None
+    if not 0 <= w0 < w1 <= horizon:
+        raise error(f"window: need 0 <= start < end <= horizon, got [{w0}, {w1}]")
+    try:
+        replace(s, dt_cycle=dt, horizon=horizon, window_start=w0, substeps=substeps).validate()
+    except ValueError as e:
+        raise error(str(e)) from None
+    return RunSection(name, controller, horizon, (w0, w1), dt, substeps)
+
+
+def load_toml(path: str | os.PathLike, what: str, error: type[ValueError]) -> dict[str, Any]:
+    """A TOML file as a mapping; a missing or malformed file raises ``error``."""
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{what} {str(p)!r} does not exist")
+    try:
+        return tomllib.loads(p.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise error(f"{p.name}: malformed TOML: {e}") from None
+
+
 def parse_config(source: Mapping[str, Any]) -> SweepConfig:
     """Validate a parsed TOML mapping; every problem raises :class:`SweepConfigError`."""
     from rfpt_jax.experiments import EXPERIMENTS
@@ -163,37 +233,10 @@ def parse_config(source: Mapping[str, Any]) -> SweepConfig:
     extra = sorted(set(source) - known)
     if extra:
         raise SweepConfigError(f"unknown key {extra[0]!r}; known: {', '.join(sorted(known))}")
-    name = source.get("experiment")
-    if name not in EXPERIMENTS:
-        raise SweepConfigError(
-            f"experiment: unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}"
-        )
+    run = parse_run_section(source)
+    name, controller, horizon, dt = run.experiment, run.controller, run.horizon, run.dt_cycle
+    substeps, (w0, w1) = run.substeps, run.window
     exp = EXPERIMENTS[name]
-    controller = source.get("controller")
-    if controller not in exp.controllers:
-        raise SweepConfigError(
-            f"controller: unknown controller {controller!r} for {name}; "
-            f"known: {', '.join(exp.controllers)}"
-        )
-    s = exp.settings
-    horizon = _number(source.get("horizon", s.horizon), "horizon")
-    dt = _number(source.get("dt_cycle", s.dt_cycle), "dt_cycle")
-    for key, value in (("horizon", horizon), ("dt_cycle", dt)):
-        if value <= 0:
-            raise SweepConfigError(f"{key}: must be positive, got {value}")
-    substeps = source.get("substeps", s.substeps)
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-        raise SweepConfigError(f"substeps: must be a positive integer, got {substeps!r}")
-    window = source.get("window", [min(s.window_start, horizon / 2), horizon])
-    if not isinstance(window, list) or len(window) != 2:
-        raise SweepConfigError("window: expected [start, end] in seconds")
-    w0, w1 = (_number(v, "window") for v in window)
-    if not 0 <= w0 < w1 <= horizon:
-        raise SweepConfigError(f"window: need 0 <= start < end <= horizon, got [{w0}, {w1}]")
-    try:
-        replace(s, dt_cycle=dt, horizon=horizon, window_start=w0, substeps=substeps).validate()
-    except ValueError as e:
-        raise SweepConfigError(str(e)) from None
     tolerance = _number(source.get("tolerance", DEFAULT_TOLERANCE), "tolerance")
     if tolerance <= 0:
         raise SweepConfigError(f"tolerance: must be positive, got {tolerance}")
@@ -223,14 +266,7 @@ def parse_config(source: Mapping[str, Any]) -> SweepConfig:
 
 
 def load_config(path: str | os.PathLike) -> SweepConfig:
-    p = Path(path)
-    if not p.is_file():
-        raise SweepConfigError(f"sweep file {str(p)!r} does not exist")
-    try:
-        source = tomllib.loads(p.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise SweepConfigError(f"{p.name}: malformed TOML: {e}") from None
-    return parse_config(source)
+    return parse_config(load_toml(path, "sweep file", SweepConfigError))
 
 
 # ------------------------------------------------------------------------------ blocks
@@ -305,21 +341,20 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
     with several devices the batch axis is sharded.
     """
     import jax
-    import jax.numpy as jnp
 
     from rfpt_jax.experiments import EXPERIMENTS
     from rfpt_jax.loop import FixedStep, simulate
 
     exp = EXPERIMENTS[cfg.experiment]
     controller = exp.controllers[cfg.controller]()
-    base = jax.tree.map(lambda v: jnp.asarray(v, dtype=float), dict(exp.params))
+    base = as_arrays(exp.params)
     paths = [a.path for a in cfg.axes]
     n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
 
     def one(values):
         p = base
         for path, v in zip(paths, values, strict=True):
-            p = _with_leaf(p, path.split("."), v)
+            p = replace_leaf(p, path, v)
         res = simulate(
             exp.plant,
             controller,
@@ -343,13 +378,6 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
         sharding = NamedSharding(mesh, PartitionSpec("points"))
         return jax.jit(batched, in_shardings=(sharding,))
     return jax.jit(batched)
-
-
-def _with_leaf(tree: Mapping[str, Any], parts: list[str], value: Any) -> dict[str, Any]:
-    head, *rest = parts
-    new = dict(tree)
-    new[head] = value if not rest else _with_leaf(tree[head], rest, value)
-    return new
 
 
 def metrics_to_arrays(

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from rfpt_jax.controllers import Controller
@@ -159,7 +158,9 @@ class ControllerRun:
 
 
 def _as_arrays(tree: Mapping[str, Any]) -> Any:
-    return jax.tree.map(lambda v: jnp.asarray(v, dtype=float), dict(tree))
+    from rfpt_jax.params import as_arrays
+
+    return as_arrays(tree)
 
 
 def simulate_controller(
@@ -172,7 +173,8 @@ def simulate_controller(
     """
     settings.validate()
     p = _as_arrays(params)
-    cache_key = (id(exp), name, settings, save, jax.tree.structure(p))
+    shapes = tuple(np.shape(v) for v in jax.tree.leaves(p))  # a longer ζ schedule recompiles
+    cache_key = (id(exp), name, settings, save, jax.tree.structure(p), shapes)
     t0 = time.perf_counter()
     cached = _COMPILED.get(cache_key)
     if cached is None or cached[0] is not exp:

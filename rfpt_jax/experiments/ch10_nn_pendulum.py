@@ -42,6 +42,7 @@ from rfpt_jax import neural, rfpt
 from rfpt_jax.controllers import ControlInfo, Controller, Measurement, plant_state
 from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
 from rfpt_jax.experiments.ch9_flc_pendulum import DisturbedCartPendulum
+from rfpt_jax.params import as_arrays
 from rfpt_jax.rfpt import local_contraction
 
 WEIGHTS = Path(__file__).with_name("ch10_nn_weights.json")
@@ -265,9 +266,7 @@ def loop_loss(horizon: float = 6.0, case: str = "disturbed", controller: str = "
     from rfpt_jax.loop import FixedStep, simulate
 
     s = EXPERIMENT.settings
-    base = jax.tree.map(
-        lambda v: jnp.asarray(v, dtype=float), case_params(EXPERIMENT.params, EXPERIMENT.case(case))
-    )
+    base = as_arrays(case_params(EXPERIMENT.params, EXPERIMENT.case(case)))
     ctrl = EXPERIMENT.controllers[controller]()
 
     def loss(weights):

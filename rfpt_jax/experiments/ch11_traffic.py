@@ -61,6 +61,7 @@ from rfpt_jax import kinematic, rfpt
 from rfpt_jax import traffic_stationary as ts
 from rfpt_jax.experiments.base import Claim, Experiment, Settings, claim_metric
 from rfpt_jax.loop import FixedStep, SimResult, simulate
+from rfpt_jax.params import as_arrays
 
 HOUR_S = 3600.0
 #: 0.028 h = 100.8 s (ch. 11.2) and 10 s
@@ -311,7 +312,7 @@ def with_fit(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _as_arrays(tree):
-    return jax.tree.map(lambda v: jnp.asarray(v, dtype=float), dict(tree))
+    return as_arrays(tree)
 
 
 def simulate_batch(
