@@ -81,7 +81,10 @@ class Metrics(NamedTuple):
     detector ``buf_n = beta buf_{n-1} + <u_{n-1}, u_n>`` is negative (the control sign
     alternating from cycle to cycle).  ``gap_final``: distance of the transformed quantity from
     the false fixed point ``-K`` at the last good cycle, relative to ``|K|``.  ``max_abs_u``:
-    the largest control component.
+    the largest control component.  ``sum_sq_u``: the window sum of ``|u_n|^2`` (control
+    effort); ``sum_reversal``: the window sum of ``max(0, -<u_{n-1}, u_n>)``, a smooth measure
+    of the cycle-to-cycle sign reversals the chattering detector counts (both are the penalties
+    of :mod:`rfpt_jax.tune`).
     """
 
     sum_sq: Float[Array, " ne"]
@@ -95,6 +98,8 @@ class Metrics(NamedTuple):
     chatter: Int[Array, ""]
     gap_final: Float[Array, ""]
     max_abs_u: Float[Array, ""]
+    sum_sq_u: Float[Array, ""]
+    sum_reversal: Float[Array, ""]
 
     @property
     def rms(self) -> Array:
@@ -234,6 +239,7 @@ def simulate(
     save: bool = True,
     bound: float = 1e8,
     chatter_beta: float = 0.5,
+    checkpoint: int = 0,
 ) -> SimResult:
     """Run the closed loop for ``n_cycles`` cycles of ``dt_cycle`` seconds.
 
@@ -243,10 +249,18 @@ def simulate(
     run).  ``chatter_beta`` is the forgetting factor of the chattering detector (ch. 8.1 leaves
     it open).  With ``save=False`` only metrics are returned (a sweep's memory stays O(1) in time).
     Everything numeric may be traced; ``n_cycles``, ``save_every`` and the structure are static.
+
+    ``checkpoint = B > 0`` (with ``save=False``) runs the cycles as a scan over segments of ``B``
+    cycles, each under ``jax.checkpoint``: reverse mode then stores one carry per segment and
+    recomputes a segment's cycles during the backward pass, so the memory of a gradient is
+    ``O(n_cycles / B + B)`` cycles instead of ``O(n_cycles)``, for about one extra forward run
+    (``B ~ sqrt(n_cycles)`` minimises it; see :func:`rfpt_jax.tune.default_checkpoint`).
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:
         raise ValueError("n_cycles and save_every must be positive and save_every | n_cycles")
+    if checkpoint < 0:
+        raise ValueError(f"checkpoint must be a non-negative number of cycles, got {checkpoint}")
     integrator = FixedStep() if integrator is None else integrator
     step = _guarded_step(plant, integrator)
     x0 = jnp.asarray(initial_state, dtype=float)
@@ -269,6 +283,8 @@ def simulate(
         chatter=jnp.asarray(0),
         gap_final=jnp.asarray(jnp.nan),
         max_abs_u=jnp.asarray(0.0),
+        sum_sq_u=jnp.asarray(0.0),
+        sum_reversal=jnp.asarray(0.0),
     )
 
     def cycle(n, carry):
@@ -307,6 +323,9 @@ def simulate(
             max_abs_u=jnp.where(
                 in_window, jnp.maximum(m.max_abs_u, jnp.max(jnp.abs(u_applied))), m.max_abs_u
             ),
+            sum_sq_u=m.sum_sq_u + jnp.where(in_window, jnp.sum(u_applied * u_applied), 0.0),
+            sum_reversal=m.sum_reversal
+            + jnp.where(in_window & started, jax.nn.relu(-jnp.sum(u_prev * u_applied)), 0.0),
         )
         aux = jnp.zeros((0,), dtype=x.dtype) if info.aux is None else info.aux
         record = (t, x, u_applied, info.r_d, info.r, r_obs_next, dG, aux)
@@ -316,7 +335,20 @@ def simulate(
     carry0 = (x0, c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
 
     if not save:
-        carry = jax.lax.fori_loop(0, n_cycles, lambda n, c: cycle(n, c)[0], carry0)
+        body = lambda n, c: cycle(n, c)[0]  # noqa: E731
+        if 0 < checkpoint < n_cycles:
+            n_seg, rest = divmod(n_cycles, checkpoint)
+
+            @jax.checkpoint
+            def segment(c, s):
+                n0 = s * checkpoint  # static loop bounds: reverse mode goes through them
+                return jax.lax.fori_loop(0, checkpoint, lambda k, c: body(n0 + k, c), c), None
+
+            carry, _ = jax.lax.scan(segment, carry0, jnp.arange(n_seg))
+            n0 = n_seg * checkpoint
+            carry = jax.lax.fori_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
+        else:
+            carry = jax.lax.fori_loop(0, n_cycles, body, carry0)
         return SimResult(None, carry[-1], carry[0])
 
     def block(carry, b):
