@@ -21,6 +21,14 @@ plain transform; ``logA0`` and ``dlogA`` give the grid ``A_i = 10^(logA0 + i dlo
 cycle time ``dt`` are static arguments of :func:`tuned`.  An optional ``logA_shift`` (default 0)
 is subtracted from every ``log10 A_i``: it is how :mod:`rfpt_jax.vs` pushes the ``A_i`` down.
 
+**A ζ schedule instead of the sign rule.**  With ``zeta_schedule = 1`` (traced; default 0, the
+sign rule) the centre follows a piecewise-linear trajectory: ``zeta_knots`` (a list of ``N``
+values) at ``N`` equally spaced times from 0 to ``zeta_t1`` seconds, held at the last knot after
+``zeta_t1``.  This is what :mod:`rfpt_jax.tune` optimises by gradient descent through the closed
+loop (the sign rule has no useful gradient).  The schedule is followed regardless of the VS
+wrapper's freeze (which only stops the sign rule).  Without ``zeta_knots`` in the group only the
+sign rule exists.
+
 The weights and ``zeta`` of each cycle are the transform's diagnostics (:attr:`Transform.aux`
 gives ``(w_0, ..., w_{m-1}, zeta)``), which the controllers put into the trajectory.
 """
@@ -55,6 +63,7 @@ class TunedState(NamedTuple):
     count: Array
     weights: Array
     zeta_used: Array
+    cycle: Array  # cycles since the start (the time of the schedule is ``cycle * dt``)
 
 
 def weights(zeta: ArrayLike, varsigma: ArrayLike, Delta: ArrayLike, m: int) -> Array:
@@ -69,6 +78,14 @@ def a_grid(params: Mapping[str, ArrayLike], m: int) -> Array:
     i = jnp.arange(m).astype(jnp.result_type(float))
     shift = params.get("logA_shift", 0.0)
     return 10.0 ** (params["logA0"] + i * params["dlogA"] - shift)
+
+
+def scheduled_zeta(t: ArrayLike, params: Mapping[str, ArrayLike]) -> Array:
+    """The ζ schedule at time ``t``: linear between ``zeta_knots`` placed at equal spacing on
+    ``[0, zeta_t1]``, constant outside."""
+    knots = jnp.atleast_1d(jnp.asarray(params["zeta_knots"], dtype=float))
+    times = jnp.linspace(0.0, 1.0, knots.shape[0]) * params["zeta_t1"]
+    return jnp.interp(t, times, knots)
 
 
 def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
@@ -104,10 +121,15 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
             count=jnp.asarray(0),
             weights=jnp.full((m,), 1.0 / m),
             zeta_used=jnp.asarray(jnp.nan),
+            cycle=jnp.asarray(0.0),
         )
 
     def update(state: TunedState, target, observed, params):
         zeta = jnp.where(jnp.isnan(state.zeta), params["zeta0"], state.zeta)
+        zeta_rule = zeta
+        if "zeta_knots" in params:  # structural: the group carries a schedule
+            on = params.get("zeta_schedule", 0.0) > 0.5
+            zeta = jnp.where(on, scheduled_zeta(state.cycle * dt, params), zeta)
         w = weights(zeta, params["varsigma"], params["Delta"], m)
         moved = blend(candidates(state.prev, target, observed, params), w)
         out = jnp.where(state.started, moved, target)
@@ -122,7 +144,7 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
         last_sum = jnp.where(full, block_sum, state.last_sum)
         block_sum = jnp.where(full, 0.0, block_sum)
         count = jnp.where(full, 0, count)
-        zeta_next = zeta + state.direction * params["v_zeta"] * dt
+        zeta_next = zeta_rule + state.direction * params["v_zeta"] * dt
         new = TunedState(
             prev=out,
             started=jnp.asarray(True),
@@ -133,6 +155,7 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
             count=count,
             weights=w,
             zeta_used=zeta,
+            cycle=state.cycle + 1.0,
         )
         return out, new
 

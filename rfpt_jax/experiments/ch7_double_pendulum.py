@@ -64,6 +64,10 @@ PARAMS: dict[str, Any] = {
             "varsigma": 0.4,
             "zeta0": 4.0,
             "v_zeta": 200.0,
+            # the ζ schedule that `rfpt tune` optimises (off: the sign rule moves ζ)
+            "zeta_schedule": 0.0,
+            "zeta_knots": [4.0] * 31,
+            "zeta_t1": 30.0,
         },
     },
     "initial_state": {"theta1": -math.pi / 2, "theta2": -math.pi / 2, "xc": 0.0},

@@ -31,6 +31,7 @@ from plants.vdp6 import MODEL_PARAMS, NOMINAL_PARAMS, TRUE_PARAMS, VanDerPol6, n
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt, tuning, vs
 from rfpt_jax.experiments.base import Claim, Experiment, Settings
+from rfpt_jax.params import as_arrays
 
 PLANT = VanDerPol6()
 N_A = 3  # number of A_i (static)
@@ -47,6 +48,10 @@ G1 = {
     "v_zeta": 1.0,
     "beta": 0.5,
     "eps": 0.01,
+    # the ζ schedule that `rfpt tune` optimises (off: the sign rule of ch. 7.1 moves ζ)
+    "zeta_schedule": 0.0,
+    "zeta_knots": [1.0] * 21,
+    "zeta_t1": 20.0,
 }
 
 PARAMS: dict[str, Any] = {
@@ -151,7 +156,7 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     from rfpt_jax.experiments.base import simulate_controller
 
     runs = {c: simulate_controller(EXPERIMENT, c, params, settings) for c in CONTROLLERS}
-    p = jax.tree.map(lambda v: jnp.asarray(v, dtype=float), dict(params))
+    p = as_arrays(params)
     out = Path(out_dir)
     # Fig. 8.1: phase plots
     fig, axes = plt.subplots(2, 1, figsize=(7, 8), sharex=True)
