@@ -87,7 +87,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Run every controller of an experiment and write summary, figures and "
         "trajectories.",
     )
-    r.add_argument("experiment", metavar="EXPERIMENT", help="experiment name (see `rfpt list`)")
+    r.add_argument(
+        "experiment",
+        metavar="EXPERIMENT",
+        help="experiment name (see `rfpt list`), or a run config FILE.toml (e.g. the run.toml "
+        "of `rfpt tune`: experiment, controllers, [sim] settings, [set] parameters)",
+    )
     r.add_argument("--out", metavar="DIR", help="output directory (default: runs/EXPERIMENT)")
     r.add_argument(
         "--set",
@@ -135,6 +140,15 @@ def _parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="run blocks as tasks on an existing Dask scheduler (shared filesystem for DIR)",
     )
+    tu = sub.add_parser(
+        "tune",
+        help="tune controller parameters by gradient descent through the loop (TOML config)",
+        description="Minimise a tracking objective of the closed loop with optax over the "
+        "parameters a tune config names; write tuned.json, loss.png, tracking.png and run.toml.",
+    )
+    tu.add_argument("config", metavar="FILE", help="tune config (TOML, see sweeps/tune-*.toml)")
+    tu.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    tu.add_argument("--steps", metavar="N", help="optimisation steps (default: the config's)")
     rp = sub.add_parser(
         "report",
         help="heatmaps and index.html of a finished sweep",
@@ -186,26 +200,30 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     from rfpt_jax.experiments import EXPERIMENTS
     from rfpt_jax.params import ParameterPathError, set_path
 
-    if args.experiment not in EXPERIMENTS:
-        raise UsageError(
-            f"unknown experiment {args.experiment!r}; known: {', '.join(sorted(EXPERIMENTS))}"
-        )
-    exp = EXPERIMENTS[args.experiment]
+    name, assignments, file_controllers = args.experiment, [], None
+    if name.endswith(".toml"):
+        name, assignments, file_controllers = load_run_file(name)
+    if name not in EXPERIMENTS:
+        raise UsageError(f"unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}")
+    exp = EXPERIMENTS[name]
 
     params: dict[str, Any] = dict(exp.params)
     sim: dict[str, float | int] = {}
     for text in args.sets:
         path, raw = parse_assignment(text)
-        value = parse_number(raw, f"--set {path}")
+        assignments.append((path, parse_number(raw, f"--set {path}"), raw))
+    for path, value, raw in assignments:
         if path.startswith("sim."):
             key = path[len("sim.") :]
             if key not in SIM_KEYS:
                 raise UsageError(
                     f"unknown setting {path!r}; known: {', '.join('sim.' + k for k in SIM_KEYS)}"
                 )
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise UsageError(f"{path}: {raw!r} is not a number")
             if SIM_KEYS[key]:
-                if not value.is_integer():
-                    raise UsageError(f"--set {path}: {raw.strip()!r} is not an integer")
+                if not float(value).is_integer():
+                    raise UsageError(f"--set {path}: {str(raw).strip()!r} is not an integer")
                 value = int(value)
             sim[key] = value
             continue
@@ -224,6 +242,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     except ValueError as e:
         raise UsageError(str(e)) from None
 
+    if args.controllers is None and file_controllers is not None:
+        args.controllers = ",".join(file_controllers)
     controllers = parse_controllers(args.controllers, list(exp.controllers))
     cases = parse_cases(getattr(args, "cases", None), exp, args.sets)
     from rfpt_jax.experiments.base import planned_runs
@@ -235,6 +255,40 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} exists and is not a directory")
     return RunPlan(exp, params, settings, controllers, out, cases)
+
+
+def load_run_file(path: str) -> tuple[str, list[tuple[str, Any, Any]], list[str] | None]:
+    """A run config (TOML): ``experiment``, optional ``controllers`` (list), ``[sim]``
+    settings and ``[set]`` parameters (numbers, or lists for list-valued parameters such as a
+    ζ schedule).  Returns the experiment, the assignments and the controllers."""
+    from rfpt_jax.sweep import SweepConfigError, load_toml
+
+    try:
+        src = load_toml(path, "run file", SweepConfigError)
+    except SweepConfigError as e:
+        raise UsageError(str(e)) from None
+    extra = sorted(set(src) - {"experiment", "controllers", "sim", "set"})
+    if extra:
+        raise UsageError(f"{path}: unknown key {extra[0]!r}; known: controllers, experiment, "
+                         "set, sim")  # fmt: skip
+    name = src.get("experiment")
+    if not isinstance(name, str):
+        raise UsageError(f"{path}: experiment: expected an experiment name")
+    controllers = src.get("controllers")
+    if controllers is not None and (
+        not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers)
+    ):
+        raise UsageError(f"{path}: controllers: expected a list of names")
+    assignments: list[tuple[str, Any, Any]] = []
+    for table, prefix in (("sim", "sim."), ("set", "")):
+        t = src.get(table, {})
+        if not isinstance(t, Mapping):
+            raise UsageError(f"{path}: {table}: expected a table")
+        for key, value in t.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise UsageError(f"{path}: {table}.{key}: {value!r} is not a finite number")
+            assignments.append((prefix + key, value, value))
+    return name, assignments, controllers
 
 
 def parse_cases(text: str | None, exp: Experiment, sets: Sequence[str]) -> tuple[str, ...]:
@@ -492,6 +546,60 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    """``rfpt tune``: validate the config, optimise, write the outputs atomically."""
+    import dataclasses as dc
+    import time
+
+    from rfpt_jax import tune, tune_report
+
+    try:
+        cfg = tune.load_config(args.config)
+    except tune.TuneConfigError as e:
+        raise UsageError(str(e)) from None
+    if args.steps is not None:
+        steps = parse_number(args.steps, "--steps")
+        if not steps.is_integer() or steps < 1:
+            raise UsageError(f"--steps: expected a positive integer, got {args.steps!r}")
+        cfg = dc.replace(cfg, steps=int(steps))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} exists and is not a directory")
+    t0 = time.perf_counter()
+    print(
+        f"{cfg.run.experiment} {cfg.run.controller}: tuning "
+        f"{', '.join(p.name + ' (' + p.space + ')' for p in cfg.params)}; {cfg.starts} start(s), "
+        f"{len(cfg.scenarios)} scenario(s), {cfg.n_cycles} cycles, {cfg.optimizer} x {cfg.steps}"
+        f", checkpoint {cfg.checkpoint or 'off'}",
+        flush=True,
+    )
+    problem = tune.build_problem(cfg)
+    result = tune.optimise(problem, log=lambda line: print(line, flush=True))
+    bad = [s for s, st in enumerate(result.status) if st != "finished"]
+    if len(bad) == cfg.starts and all(result.stopped_at[s] == 0 for s in bad):
+        raise UsageError(
+            f"{args.config}: every start is non-finite at its initial point "
+            f"({', '.join(sorted(set(result.status)))}): nothing to tune; nothing written"
+        )
+    for s in bad:
+        print(f"{PROG}: warning: start {s} stopped at step {result.stopped_at[s]}: "
+              f"{result.status[s]} (reported in tuned.json)", file=sys.stderr)  # fmt: skip
+    cost = tune.gradient_cost(problem)
+    summary = tune_report.summarize(problem, result, cost, {"total": time.perf_counter() - t0})
+    best = tune.start(result.best_theta, summary["best_start"])
+    with atomic_directory(out) as tmp:
+        write_json(tmp / "tuned.json", summary)
+        (tmp / "run.toml").write_text(tune_report.run_config(problem, best))
+        tune_report.write_figures(tmp, problem, result, summary)
+    tune_report.print_summary(summary)
+    print(
+        f"gradient {cost['gradient_s']:.3g} s = {cost['gradient_over_forward']:.1f} x forward "
+        f"{cost['forward_s']:.3g} s; gradient temp memory {cost['gradient_temp_bytes']} B"
+    )
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from rfpt_jax import sweep_report
 
@@ -517,6 +625,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_sweep(args)
         if args.command == "report":
             return cmd_report(args)
+        if args.command == "tune":
+            return cmd_tune(args)
         plan = plan_run(args)
     except UsageError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)

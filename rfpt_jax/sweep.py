@@ -343,7 +343,7 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
     import jax
 
     from rfpt_jax.experiments import EXPERIMENTS
-    from rfpt_jax.loop import FixedStep, simulate
+    from rfpt_jax.experiments.base import run_loop
 
     exp = EXPERIMENTS[cfg.experiment]
     controller = exp.controllers[cfg.controller]()
@@ -355,17 +355,14 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
         p = base
         for path, v in zip(paths, values, strict=True):
             p = replace_leaf(p, path, v)
-        res = simulate(
-            exp.plant,
+        res = run_loop(
+            exp,
             controller,
             p,
-            exp.initial_state(p),
             dt_cycle=cfg.dt_cycle,
             n_cycles=n_cycles,
-            error_fn=exp.error_fn,
-            integrator=FixedStep(substeps=cfg.substeps),
+            substeps=cfg.substeps,
             window=cfg.window,
-            save=False,
         )
         finals = {} if exp.final_metrics is None else exp.final_metrics(res.final_state, p)
         return res.metrics, dict(finals)

@@ -191,22 +191,52 @@ def simulate_controller(
 _COMPILED: dict[Any, Any] = {}
 
 
+def run_loop(
+    exp: Experiment,
+    controller: Controller,
+    p: Mapping[str, Any],
+    *,
+    dt_cycle: float,
+    n_cycles: int,
+    substeps: int,
+    window: tuple[float, float],
+    save: bool = False,
+    save_every: int = 1,
+    checkpoint: int = 0,
+) -> SimResult:
+    """:func:`simulate` of ``controller`` on the experiment's plant, from its initial state,
+    with its tracking errors and ``substeps`` fixed Tsit5 steps per cycle (traceable in ``p``:
+    what runs, sweeps and tuning jobs all call)."""
+    return simulate(
+        exp.plant,
+        controller,
+        p,
+        exp.initial_state(p),
+        dt_cycle=dt_cycle,
+        n_cycles=n_cycles,
+        error_fn=exp.error_fn,
+        integrator=FixedStep(substeps=substeps),
+        window=window,
+        save_every=save_every,
+        save=save,
+        checkpoint=checkpoint,
+    )
+
+
 def _compile(exp: Experiment, name: str, settings: Settings, save: bool, p: Any) -> Any:
     controller = exp.controllers[name]()
 
     def run(p):
-        return simulate(
-            exp.plant,
+        return run_loop(
+            exp,
             controller,
             p,
-            exp.initial_state(p),
             dt_cycle=settings.dt_cycle,
             n_cycles=settings.n_cycles,
-            error_fn=exp.error_fn,
-            integrator=FixedStep(substeps=settings.substeps),
+            substeps=settings.substeps,
             window=settings.window,
-            save_every=settings.save_every,
             save=save,
+            save_every=settings.save_every,
         )
 
     return jax.jit(run).lower(p).compile()

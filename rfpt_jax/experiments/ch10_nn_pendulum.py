@@ -262,8 +262,7 @@ if __name__ == "__main__":
 def loop_loss(horizon: float = 6.0, case: str = "disturbed", controller: str = "C1"):
     """``weights -> RMS of (e_x, e_theta/0.1)`` over a closed-loop run of ``horizon`` s: the
     tracking metric of :func:`rfpt_jax.loop.simulate`, differentiable in the network weights."""
-    from rfpt_jax.experiments.base import case_params
-    from rfpt_jax.loop import FixedStep, simulate
+    from rfpt_jax.experiments.base import case_params, run_loop
 
     s = EXPERIMENT.settings
     base = as_arrays(case_params(EXPERIMENT.params, EXPERIMENT.case(case)))
@@ -271,17 +270,14 @@ def loop_loss(horizon: float = 6.0, case: str = "disturbed", controller: str = "
 
     def loss(weights):
         p = dict(base) | {"nn": weights}
-        res = simulate(
-            PLANT,
+        res = run_loop(
+            EXPERIMENT,
             ctrl,
             p,
-            initial_state(p),
             dt_cycle=s.dt_cycle,
             n_cycles=int(round(horizon / s.dt_cycle)),
-            error_fn=error_fn,
-            integrator=FixedStep(substeps=s.substeps),
+            substeps=s.substeps,
             window=(s.window_start, horizon),
-            save=False,
         )
         rms = res.metrics.rms
         return jnp.sqrt(rms[0] ** 2 + (rms[1] / 0.1) ** 2)

@@ -1,0 +1,251 @@
+"""What ``rfpt tune FILE --out DIR`` writes: ``tuned.json``, ``loss.png``, ``tracking.png`` and
+``run.toml``.
+
+* ``tuned.json``: the config, the objective's definition, every tuned parameter (path,
+  coordinates, bounds, initial and final value), ``objective_initial`` (the config's initial
+  point), ``objective_final`` (the best start's best point), ``objective_heuristic`` (with a
+  ``[heuristic]`` table: the same objective under the configuration it names, e.g. the sign
+  rule of ch. 7.1), the window RMS of every tracking error per scenario for the initial, tuned
+  and heuristic settings, each start's history and status, and the cost of one gradient
+  (:func:`rfpt_jax.tune.gradient_cost`);
+* ``loss.png``: the objective per optimisation step, one line per start;
+* ``tracking.png``: ``|e|`` of the primary error over time for the initial, tuned and heuristic
+  settings (first scenario), and the tuned ζ schedule where one was tuned;
+* ``run.toml``: a run config with the tuned values that ``rfpt run DIR/run.toml`` accepts (the
+  base parameters and the tuning horizon; scenario overrides are not in it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from rfpt_jax.outputs import finite_or_none
+from rfpt_jax.params import get_node
+from rfpt_jax.tune import Problem, TuneResult, start
+
+
+def _floats(x: Any) -> Any:
+    """Arrays and numbers as JSON-ready lists/floats (non-finite -> None)."""
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0:
+        return finite_or_none(float(arr))
+    return [_floats(v) for v in arr]
+
+
+def _value(x: Any) -> Any:
+    return jax.tree.map(lambda v: _floats(v), x, is_leaf=lambda v: hasattr(v, "shape"))
+
+
+def summarize(
+    problem: Problem, result: TuneResult, cost: Mapping[str, Any], timing: Mapping[str, float]
+) -> dict[str, Any]:
+    """The content of ``tuned.json``."""
+    from rfpt_jax.experiments import EXPERIMENTS
+
+    cfg = problem.config
+    exp = EXPERIMENTS[cfg.run.experiment]
+    finite = np.isfinite(result.best_objective)
+    best = int(np.argmin(np.where(finite, result.best_objective, np.inf)))
+    theta_best = start(result.best_theta, best)
+    theta0 = problem.theta0
+    nat0, nat1 = problem.natural(theta0), problem.natural(theta_best)
+    params = {
+        p.name: {
+            "path": p.path,
+            "space": p.space,
+            "bounds": None if p.bounds is None else list(p.bounds),
+            "initial": _value(nat0[p.name]),
+            "final": _value(nat1[p.name]),
+        }
+        for p in cfg.params
+    }
+    obj0 = float(jax.jit(problem.objective)(theta0))
+    objh = None
+    if problem.heuristic_objective is not None:
+        objh = float(jax.jit(problem.heuristic_objective)(theta0))
+
+    def rms_table(fn, theta):
+        r = np.asarray(jax.jit(fn)(theta))
+        names = [f"rms_{n}" for n in exp.error_names]
+        return {
+            sc.name: {n: finite_or_none(float(v)) for n, v in zip(names, row, strict=True)}
+            for sc, row in zip(cfg.scenarios, r, strict=True)
+        }
+
+    rms = {"initial": rms_table(problem.scenario_rms, theta0),
+           "final": rms_table(problem.scenario_rms, theta_best)}  # fmt: skip
+    if problem.heuristic_rms is not None:
+        rms["heuristic"] = rms_table(problem.heuristic_rms, theta0)
+    starts = []
+    for s in range(cfg.starts):
+        th = start(result.best_theta, s)
+        starts.append(
+            {
+                "initial": {
+                    k: _value(v) for k, v in problem.natural(start(_initial(problem), s)).items()
+                },  # fmt: skip
+                "final": {k: _value(v) for k, v in problem.natural(th).items()},
+                "objective_initial": finite_or_none(float(result.initial_objective[s])),
+                "objective_final": finite_or_none(float(result.best_objective[s])),
+                "status": result.status[s],
+                "stopped_at_step": result.stopped_at[s],
+            }
+        )
+    out: dict[str, Any] = {
+        "experiment": cfg.run.experiment,
+        "controller": cfg.run.controller,
+        "horizon": cfg.run.horizon,
+        "window": list(cfg.run.window),
+        "objective": cfg.objective.describe(exp.error_names),
+        "objective_initial": finite_or_none(obj0),
+        "objective_final": finite_or_none(float(result.best_objective[best])),
+        "best_start": best,
+        "parameters": params,
+        "tracking_rms": rms,
+        "optimizer": {
+            "name": cfg.optimizer,
+            "learning_rate": cfg.learning_rate,
+            "steps": cfg.steps,
+            "clip": cfg.clip,
+        },
+        "starts": starts,
+        "history": [[finite_or_none(float(v)) for v in row] for row in result.history],
+        "cost": dict(cost),
+        "timing_s": {"compile": result.compile_s, "step": result.step_s, **timing},
+        "config": cfg.source,
+        "run_config": "run.toml",
+    }
+    if objh is not None:
+        out["objective_heuristic"] = finite_or_none(objh)
+        out["heuristic"] = dict(cfg.heuristic or {})
+    return out
+
+
+def _initial(problem: Problem) -> dict[str, Any]:
+    from rfpt_jax.tune import initial_points
+
+    return initial_points(problem.config, problem.theta0)
+
+
+def toml_value(v: Any) -> str:
+    """A number or (nested) list as TOML."""
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    f = float(v)
+    if not math.isfinite(f):
+        raise ValueError(f"{v!r} cannot be written to a run config")
+    return repr(f)
+
+
+def run_config(problem: Problem, theta: Mapping[str, Any]) -> str:
+    """``run.toml``: the experiment, the controller, the tuning horizon and every fixed and
+    tuned value, as ``rfpt run FILE`` reads it."""
+    cfg = problem.config
+    values = {**cfg.sets, **problem.tuned_values(theta)}
+    lines = [
+        "# written by `rfpt tune`: `rfpt run THIS_FILE --out DIR` runs the tuned controller",
+        f'experiment = "{cfg.run.experiment}"',
+        f'controllers = ["{cfg.run.controller}"]',
+        "",
+        "[sim]",
+        f"horizon = {cfg.run.horizon!r}",
+        f"window_start = {cfg.run.window[0]!r}",
+        f"dt_cycle = {cfg.run.dt_cycle!r}",
+        f"substeps = {cfg.run.substeps}",
+        "",
+        "[set]",
+    ]
+    lines += [f'"{path}" = {toml_value(v)}' for path, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_figures(
+    out: Path, problem: Problem, result: TuneResult, summary: Mapping[str, Any]
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rfpt_jax.experiments import EXPERIMENTS
+    from rfpt_jax.experiments.base import Settings, simulate_controller
+    from rfpt_jax.report import tracking_errors
+
+    cfg = problem.config
+    exp = EXPERIMENTS[cfg.run.experiment]
+    title = f"rfpt tune {exp.name} {cfg.run.controller}"
+    # loss per step
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    h = result.history
+    for s in range(h.shape[1]):
+        ax.plot(np.arange(len(h)), h[:, s], lw=1.2, label=f"start {s} ({result.status[s]})")
+    if summary.get("objective_heuristic") is not None:
+        ax.axhline(summary["objective_heuristic"], color="k", ls="--", lw=1, label="heuristic")
+    ax.set_yscale("log")
+    ax.set_xlabel("optimisation step")
+    ax.set_ylabel("objective J")
+    ax.set_title(f"{title}: objective per step")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "loss.png", dpi=110)
+    plt.close(fig)
+    # before / after tracking
+    settings = Settings(cfg.run.dt_cycle, cfg.run.horizon, cfg.run.window[0], cfg.run.substeps)
+    best = summary["best_start"]
+    theta1 = start(result.best_theta, best)
+    runs = [("initial", problem.scenario_params(problem.theta0, 0), "tab:gray")]
+    if cfg.heuristic is not None:
+        runs.append(("heuristic", problem.scenario_params(problem.theta0, 0, True), "tab:orange"))
+    runs.append(("tuned", problem.scenario_params(theta1, 0), "tab:blue"))
+    zeta = [p for p in cfg.params if p.path.endswith("zeta_knots")]
+    fig, axes = plt.subplots(2 if zeta else 1, 1, figsize=(9, 7 if zeta else 4.5), squeeze=False)
+    ax = axes[0, 0]
+    err = cfg.objective.errors[0]
+    en = exp.error_names[err]
+    for label, params, color in runs:
+        r = simulate_controller(exp, cfg.run.controller, params, settings)
+        tr = r.result.trajectory
+        e = tracking_errors(exp, tr.t, tr.states, params)[:, err]
+        rms = r.metrics.get(f"rms_{en}")
+        tag = "diverged" if r.metrics["diverged"] else f"window RMS {rms:.3e}"
+        ax.plot(np.asarray(tr.t), np.abs(e), color=color, lw=0.7, label=f"{label}: {tag}")
+    ax.axvspan(cfg.run.window[0], cfg.run.window[1], color="0.9", zorder=-1)
+    ax.set_yscale("log")
+    ax.set_xlabel(f"t [{exp.time_unit}]")
+    ax.set_ylabel(f"|{en}|")
+    ax.set_title(f"{title}: tracking error before/after ({cfg.scenarios[0].name}; window shaded)")
+    ax.legend(fontsize=7)
+    if zeta:
+        from rfpt_jax.tuning import scheduled_zeta
+
+        ax = axes[1, 0]
+        t = np.linspace(0.0, cfg.run.horizon, 500)
+        for label, theta, color in (("initial", problem.theta0, "tab:gray"),
+                                    ("tuned", theta1, "tab:blue")):  # fmt: skip
+            tree = problem.tuned_params(theta)
+            group = zeta[0].path.rsplit(".", 1)[0]
+            g = {k: np.asarray(v, dtype=float) for k, v in get_node(tree, group).items()}
+            ax.plot(t, np.asarray(jax.vmap(lambda tt, g=g: scheduled_zeta(tt, g))(t)),
+                    color=color, label=f"{label} ζ schedule")  # fmt: skip
+        ax.set_xlabel(f"t [{exp.time_unit}]")
+        ax.set_ylabel("ζ")
+        ax.set_title("ζ schedule (knots optimised by gradient descent)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "tracking.png", dpi=110)
+    plt.close(fig)
+
+
+def print_summary(summary: Mapping[str, Any]) -> None:
+    keys = ("objective_initial", "objective_heuristic", "objective_final")
+    for k in keys:
+        if k in summary:
+            v = summary[k]
+            print(f"{k:20s} {'-' if v is None else f'{v:.6e}'}", flush=True)
