@@ -54,13 +54,13 @@ def summarize(
     best = int(np.argmin(np.where(finite, result.best_objective, np.inf)))
     theta_best = start(result.best_theta, best)
     theta0 = problem.theta0
-    nat0, nat1 = problem.natural(theta0), problem.natural(theta_best)
+    nat1 = problem.natural(theta_best)
     params = {
         p.name: {
             "path": p.path,
             "space": p.space,
             "bounds": None if p.bounds is None else list(p.bounds),
-            "initial": _value(nat0[p.name]),
+            "initial": _value(p.init),  # as written in the config (not exp(log x))
             "final": _value(nat1[p.name]),
         }
         for p in cfg.params
@@ -184,7 +184,12 @@ def write_figures(
     fig, ax = plt.subplots(figsize=(7, 4.5))
     h = result.history
     for s in range(h.shape[1]):
-        ax.plot(np.arange(len(h)), h[:, s], lw=1.2, label=f"start {s} ({result.status[s]})")
+        (line,) = ax.plot(
+            np.arange(len(h)), h[:, s], lw=1.2, label=f"start {s} ({result.status[s]})"
+        )
+        if result.stopped_at[s] is not None:  # mark where a stopped start's last value was
+            k = result.stopped_at[s]
+            ax.plot([k], [h[k, s]], "x", ms=9, mew=2, color=line.get_color())
     if summary.get("objective_heuristic") is not None:
         ax.axhline(summary["objective_heuristic"], color="k", ls="--", lw=1, label="heuristic")
     ax.set_yscale("log")

@@ -17,27 +17,30 @@ from rfpt_jax import cli
 CONFIGS = ("tune-ch6-duffing", "tune-ch8-vdp-zeta", "tune-ch7-double-pendulum-zeta")
 
 
+def row(out: Path) -> dict:
+    d = json.loads((out / "tuned.json").read_text())
+    primary = next(iter(d["tracking_rms"]["final"]["base"]))
+    return {
+        "objective_initial": d["objective_initial"],
+        "objective_heuristic": d.get("objective_heuristic"),
+        "objective_final": d["objective_final"],
+        primary: {k: v["base"][primary] for k, v in d["tracking_rms"].items()},
+        "gradient_s": d["cost"]["gradient_s"],
+        "gradient_over_forward": d["cost"]["gradient_over_forward"],
+        "gradient_temp_bytes": d["cost"]["gradient_temp_bytes"],
+        "step_s": d["timing_s"]["step"],
+        "total_s": d["timing_s"]["total"],
+        "starts": [(s["status"], s["objective_final"]) for s in d["starts"]],
+    }
+
+
 def main(names: tuple[str, ...] = CONFIGS) -> None:
-    rows = {}
+    """Tune ``names``; the table covers every config whose ``runs/<name>/tuned.json`` exists."""
     for name in names:
-        out = Path("runs") / name
-        code = cli.main(["tune", f"sweeps/{name}.toml", "--out", str(out)])
+        code = cli.main(["tune", f"sweeps/{name}.toml", "--out", str(Path("runs") / name)])
         if code:
             sys.exit(code)
-        d = json.loads((out / "tuned.json").read_text())
-        primary = next(iter(d["tracking_rms"]["final"]["base"]))
-        rms = {k: v["base"][primary] for k, v in d["tracking_rms"].items()}
-        rows[name] = {
-            "objective_initial": d["objective_initial"],
-            "objective_heuristic": d.get("objective_heuristic"),
-            "objective_final": d["objective_final"],
-            primary: rms,
-            "gradient_s": d["cost"]["gradient_s"],
-            "gradient_over_forward": d["cost"]["gradient_over_forward"],
-            "gradient_temp_bytes": d["cost"]["gradient_temp_bytes"],
-            "step_s": d["timing_s"]["step"],
-            "total_s": d["timing_s"]["total"],
-        }
+    rows = {n: row(Path("runs") / n) for n in CONFIGS if (Path("runs") / n / "tuned.json").exists()}
     Path("runs/tune_thesis.json").write_text(json.dumps(rows, indent=2))
     print(json.dumps(rows, indent=2))
 
