@@ -224,7 +224,7 @@ def write_figures(
     ax.axvspan(cfg.run.window[0], cfg.run.window[1], color="0.9", zorder=-1)
     ax.set_yscale("log")
     ax.set_xlabel(f"t [{exp.time_unit}]")
-    ax.set_ylabel(f"|{en}|")
+    ax.set_ylabel(f"tracking error |{en}|")
     ax.set_title(f"{title}: tracking error before/after ({cfg.scenarios[0].name}; window shaded)")
     ax.legend(fontsize=7)
     if zeta:

@@ -1,7 +1,8 @@
-"""Run the three ready tune configs at full length and print one table.
+"""Run the ready tune configs at full length and print one table.
 
 ``sweeps/tune-ch6-duffing.toml`` (G2's A, K, Lambda), ``sweeps/tune-ch8-vdp-zeta.toml`` and
 ``sweeps/tune-ch7-double-pendulum-zeta.toml`` (ζ schedule against the sign rule of ch. 7.1),
+``sweeps/tune-ch10-nn-weights.toml`` (the network's weights over two scenarios),
 each into ``runs/tune-<name>/``; then the objective (initial, heuristic, tuned), the window RMS
 of the primary error, the time and memory of one gradient.  Writes ``runs/tune_thesis.json``.
 """
@@ -14,17 +15,23 @@ from pathlib import Path
 
 from rfpt_jax import cli
 
-CONFIGS = ("tune-ch6-duffing", "tune-ch8-vdp-zeta", "tune-ch7-double-pendulum-zeta")
+CONFIGS = (
+    "tune-ch6-duffing",
+    "tune-ch8-vdp-zeta",
+    "tune-ch7-double-pendulum-zeta",
+    "tune-ch10-nn-weights",
+)
 
 
 def row(out: Path) -> dict:
     d = json.loads((out / "tuned.json").read_text())
-    primary = next(iter(d["tracking_rms"]["final"]["base"]))
+    scenario = next(iter(d["tracking_rms"]["final"]))  # the first scenario
+    primary = next(iter(d["tracking_rms"]["final"][scenario]))
     return {
         "objective_initial": d["objective_initial"],
         "objective_heuristic": d.get("objective_heuristic"),
         "objective_final": d["objective_final"],
-        primary: {k: v["base"][primary] for k, v in d["tracking_rms"].items()},
+        f"{scenario}/{primary}": {k: v[scenario][primary] for k, v in d["tracking_rms"].items()},
         "gradient_s": d["cost"]["gradient_s"],
         "gradient_over_forward": d["cost"]["gradient_over_forward"],
         "gradient_temp_bytes": d["cost"]["gradient_temp_bytes"],

@@ -375,3 +375,38 @@ def test_list_valued_parameter_takes_only_lists(tmp_path, capsys):
     )
     assert code == 2
     assert "list of numbers" in capsys.readouterr().err
+
+
+def test_starts_are_independent_optimisations():
+    """Two starts optimised together (vmapped, one optax state each) follow exactly the paths
+    each takes alone."""
+    pr = tune.build_problem(tune.parse_config(DUFFING | {"optimizer": {"steps": 3}}))
+    z = {k: np.asarray(v) for k, v in pr.theta0.items()}
+    other = {"rfpt.A": math.log(2e-3), "rfpt.K": math.log(500.0), "kinematic.Lambda": 1.0}
+    both = {k: jnp.asarray([z[k], other[k]]) for k in z}
+    r2 = tune.optimise(pr, theta=both)
+    for s, point in enumerate((z, other)):
+        r1 = tune.optimise(pr, theta={k: jnp.asarray([point[k]]) for k in z})
+        np.testing.assert_allclose(r2.history[:, s], r1.history[:, 0], rtol=1e-12)
+        for k in z:
+            assert float(r2.best_theta[k][s]) == pytest.approx(float(r1.best_theta[k][0]), 1e-12)
+    assert r2.history[-1, 0] != pytest.approx(r2.history[-1, 1], rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["missing.toml"], "does not exist"),
+        (["CFG", "--steps", "-1"], "--steps"),
+        (["CFG", "--steps", "two"], "--steps"),
+    ],
+)
+def test_bad_tune_command_is_one_line_exit_2(tmp_path, capsys, args, message):
+    cfg = tmp_path / "t.toml"
+    cfg.write_text('experiment = "ch6-duffing"\ncontroller = "C6"\n[params]\n"rfpt.A" = {}\n')
+    argv = ["tune", *[str(cfg) if a == "CFG" else str(tmp_path / a) if a.endswith(".toml")
+                      else a for a in args], "--out", str(tmp_path / "o")]  # fmt: skip
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "o").exists()
