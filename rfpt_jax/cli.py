@@ -18,6 +18,12 @@ table, the figures and ``trajectories.npz``, the summary's metrics are
 realized vs desired response; ``EXPERIMENT_control.png``: the control signal).  A case's
 parameter overrides are applied on top of ``--set``.
 
+``rfpt run FILE.toml`` reads a run config instead of an experiment name: ``experiment``,
+optional ``controllers = [...]``, ``[sim]`` settings and ``[set]`` parameter values (lists for
+list-valued parameters); ``rfpt tune`` writes one (``run.toml``) with the tuned values, and
+``--set`` on the command line still applies on top.  ``rfpt sweep``/``rfpt report`` are
+described in :mod:`rfpt_jax.sweep`, ``rfpt tune`` in :mod:`rfpt_jax.tune`.
+
 The output is built in a temporary sibling directory and renamed into place at the end, so a
 failed run never leaves a directory that looks complete.  Every user mistake (unknown
 experiment, parameter path or controller, malformed or non-finite value, bad settings) is

@@ -49,11 +49,6 @@ def get_path(tree: Mapping[str, Any], path: str) -> Any:
     return node
 
 
-def is_leaf(node: Any) -> bool:
-    """A parameter leaf: anything but a mapping (numbers, lists of numbers, arrays)."""
-    return not isinstance(node, Mapping)
-
-
 def as_arrays(tree: Mapping[str, Any]) -> dict[str, Any]:
     """``tree`` with every leaf a float array (lists become vectors/matrices, not sub-trees)."""
     import jax
