@@ -658,6 +658,7 @@ class TuneResult:
     """What :func:`optimise` found, per start (leading axis) and overall."""
 
     history: np.ndarray  # (steps + 1, starts): objective before each step, then the final one
+    initial_theta: dict[str, Any]  # the starting points (stacked)
     best_theta: dict[str, Any]  # per start, the point with the lowest finite objective seen
     best_objective: np.ndarray  # (starts,)
     initial_objective: np.ndarray  # (starts,)
@@ -680,6 +681,7 @@ def optimise(
     cfg = problem.config
     opt = make_optimizer(cfg)
     theta = initial_points(cfg, problem.theta0) if theta is None else theta
+    theta_init = jax.tree.map(np.asarray, theta)
     n = jax.tree.leaves(theta)[0].shape[0]
     state = jax.vmap(opt.init)(theta)
     # each start's objective is divided by its value at the start, so that step sizes do not
@@ -748,6 +750,7 @@ def optimise(
     steps_run = max(1, int(np.sum(np.any(np.isfinite(history[:-1]), axis=1))))
     return TuneResult(
         history=history,
+        initial_theta=theta_init,
         best_theta=best_theta,
         best_objective=best_obj,
         initial_objective=history[0].copy(),

@@ -65,7 +65,7 @@ def summarize(
         }
         for p in cfg.params
     }
-    obj0 = float(jax.jit(problem.objective)(theta0))
+    obj0 = objective_at(problem, result, theta0)
     objh = None
     if problem.heuristic_objective is not None:
         objh = float(jax.jit(problem.heuristic_objective)(theta0))
@@ -88,8 +88,8 @@ def summarize(
         starts.append(
             {
                 "initial": {
-                    k: _value(v) for k, v in problem.natural(start(_initial(problem), s)).items()
-                },  # fmt: skip
+                    k: _value(v) for k, v in problem.natural(start(result.initial_theta, s)).items()
+                },
                 "final": {k: _value(v) for k, v in problem.natural(th).items()},
                 "objective_initial": finite_or_none(float(result.initial_objective[s])),
                 "objective_final": finite_or_none(float(result.best_objective[s])),
@@ -127,10 +127,13 @@ def summarize(
     return out
 
 
-def _initial(problem: Problem) -> dict[str, Any]:
-    from rfpt_jax.tune import initial_points
-
-    return initial_points(problem.config, problem.theta0)
+def objective_at(problem: Problem, result: TuneResult, theta: Mapping[str, Any]) -> float:
+    """``J(theta)``, taken from the run when ``theta`` was its first start (the usual case)."""
+    first = start(result.initial_theta, 0)
+    pairs = zip(jax.tree.leaves(dict(first)), jax.tree.leaves(dict(theta)), strict=True)
+    if all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in pairs):
+        return float(result.initial_objective[0])
+    return float(jax.jit(problem.objective)(theta))
 
 
 def toml_value(v: Any) -> str:

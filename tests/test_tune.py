@@ -410,3 +410,25 @@ def test_bad_tune_command_is_one_line_exit_2(tmp_path, capsys, args, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_tunes_a_network_group_and_runs_it(tmp_path, capsys):
+    """A group parameter (ch. 10's weights) through `rfpt tune` and back through `rfpt run`:
+    run.toml holds the weight matrices as nested lists."""
+    cfg = tmp_path / "nn.toml"
+    cfg.write_text(
+        'experiment = "ch10-nn-pendulum"\ncontroller = "C1"\nhorizon = 0.2\nwindow = [0.0, 0.2]\n'
+        '[params]\n"nn" = {}\n[optimizer]\nlearning_rate = 1e-3\nsteps = 2\n'
+    )
+    out = tmp_path / "out"
+    assert cli.main(["tune", str(cfg), "--out", str(out)]) == 0
+    d = json.loads((out / "tuned.json").read_text())
+    w1 = np.asarray(d["parameters"]["nn"]["final"]["W1"])
+    assert w1.shape == (10, 4)
+    assert not np.allclose(w1, np.asarray(d["parameters"]["nn"]["initial"]["W1"]))
+    run = tmp_path / "run"
+    assert cli.main(["run", str(out / "run.toml"), "--out", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    np.testing.assert_array_equal(np.asarray(summary["params"]["nn"]["W1"]), w1)
+    rms = summary["controllers"]["C1"]["cases"]["clean"]["rms_x"]
+    assert math.isfinite(rms)
