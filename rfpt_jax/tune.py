@@ -522,20 +522,15 @@ class Problem:
         """The full parameter tree of scenario ``k`` at ``theta`` (optionally with the
         heuristic's overrides)."""
         from rfpt_jax.experiments import EXPERIMENTS
-        from rfpt_jax.experiments.base import case_params
 
         cfg = self.config
-        tree = self.tuned_params(theta)
-        sc = cfg.scenarios[k]
-        if sc.case is not None:
-            tree = case_params(tree, EXPERIMENTS[cfg.run.experiment].case(sc.case))
         extra = dict(cfg.heuristic or {}) if heuristic else {}
-        for path, value in {**sc.overrides, **extra}.items():
-            tree = set_path(tree, path, value)
-        return tree
+        exp = EXPERIMENTS[cfg.run.experiment]
+        return _scenario_tree(exp, self.tuned_params(theta), cfg.scenarios[k], extra)
 
 
 def _scenario_tree(exp, base: Mapping[str, Any], sc: Scenario, extra: Mapping[str, Any]):
+    """``base`` with the scenario's case, its overrides and ``extra`` applied, in that order."""
     from rfpt_jax.experiments.base import case_params
 
     tree = dict(base)
@@ -543,7 +538,7 @@ def _scenario_tree(exp, base: Mapping[str, Any], sc: Scenario, extra: Mapping[st
         tree = case_params(tree, exp.case(sc.case))
     for path, value in {**sc.overrides, **extra}.items():
         tree = set_path(tree, path, value)
-    return as_arrays(tree)
+    return tree
 
 
 def build_problem(cfg: TuneConfig) -> Problem:
@@ -561,7 +556,7 @@ def build_problem(cfg: TuneConfig) -> Problem:
             base = set_path(base, p.path, np.asarray(p.init).tolist())
 
     def stacked(extra):
-        trees = [_scenario_tree(exp, base, sc, extra) for sc in cfg.scenarios]
+        trees = [as_arrays(_scenario_tree(exp, base, sc, extra)) for sc in cfg.scenarios]
         return jax.tree.map(lambda *a: jnp.stack(a), *trees)
 
     scen = stacked({})
