@@ -47,7 +47,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from plants.abs_brake import (
+from rfpt_jax.controllers import ControlInfo, Controller, Measurement
+from rfpt_jax.plants.abs_brake import (
     AbsBrake,
     burckhardt,
     normal_force,
@@ -56,7 +57,6 @@ from plants.abs_brake import (
     road_index,
     stop_from_state,
 )
-from rfpt_jax.controllers import ControlInfo, Controller, Measurement
 from rfpt_jax.rfpt import RFPTState, Transform, g2
 
 PLANT = AbsBrake()
@@ -304,7 +304,7 @@ def closed_form_limit(v0: float, mu_peak: float, g: float) -> float:
 
 def stop_of_run(final_state: Array, params: Mapping[str, Any], t0: float = 0.0) -> dict[str, Array]:
     """Stopping distance/time of a run started at ``t0`` from its final state (see
-    :func:`plants.abs_brake.stop_from_state`)."""
+    :func:`rfpt_jax.plants.abs_brake.stop_from_state`)."""
     return stop_from_state(PLANT, final_state, params["plant"], t0)
 
 

@@ -267,7 +267,7 @@ def plot_mu(path: Path) -> Path:
     """Table 3.1 curves at 0 and 52 m/s and their peaks."""
     import jax.numpy as jnp
 
-    from plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
+    from rfpt_jax.plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
 
     plt = _pyplot()
     lam = jnp.linspace(0.0, 1.0, 401)

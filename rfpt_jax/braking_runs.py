@@ -9,7 +9,7 @@ figures of :mod:`rfpt_jax.braking_figures` and ``trajectories.npz``; ``rfpt run 
 does the same through the experiment's ``extend`` hook.  The initial-speed x road sweep is the
 generic ``rfpt sweep sweeps/ch12-abs-v0-road.toml``: the experiment's ``final_metrics`` read
 each point's stop from its final state (the state freezes at the stop,
-:mod:`plants.abs_brake`) and the physical limit of the same schedule.
+:mod:`rfpt_jax.plants.abs_brake`) and the physical limit of the same schedule.
 """
 
 from __future__ import annotations
@@ -173,8 +173,8 @@ def _f(v) -> float | None:
 
 def case_metrics(case, p, params, result, series, settings, limit) -> dict[str, Any]:
     """The ``cases.<name>`` block of ``summary.json``."""
-    from plants.abs_brake import mu_peak_closed_form, road_name
     from rfpt_jax import braking
+    from rfpt_jax.plants.abs_brake import mu_peak_closed_form, road_name
 
     stop = {k: float(v) for k, v in braking.stop_of_run(result.final_state, p, 0.0).items()}
     stopped = bool(stop["stopped"])
@@ -241,7 +241,7 @@ def mu_checks() -> dict[str, Any]:
     """Table 3.1 curves: peak slip and friction, friction at a few slips, speed factor."""
     import jax.numpy as jnp
 
-    from plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
+    from rfpt_jax.plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
 
     out = {}
     for name in ROADS:

@@ -1,7 +1,7 @@
 """Stationary solutions, stability and cubic fits of the freeway model (thesis ch. 11.1).
 
-Everything here is a pure JAX function of the parameter dict of :mod:`plants.traffic`, so the
-whole stationary map can be recomputed for the approximate model inside a controller, vmapped
+Everything here is a pure JAX function of the parameter dict of :mod:`rfpt_jax.plants.traffic`, so
+the whole stationary map can be recomputed for the approximate model inside a controller, vmapped
 and differentiated.  The entry points are ``jax.jit``-ed (one compile per process).
 
 * :func:`stationary_point` / :func:`stationary_grid`: the stationary states of (11.1)-(11.7)
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from plants.traffic import (
+from rfpt_jax.plants.traffic import (
     R2_MAX,
     emission_factor,
     rho5,

@@ -10,11 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from plants import abs_brake as ab
 from rfpt_jax import braking as br
 from rfpt_jax.controllers import Measurement
 from rfpt_jax.experiments import ch12_abs as ch
 from rfpt_jax.loop import FixedStep, simulate
+from rfpt_jax.plants import abs_brake as ab
 from rfpt_jax.rfpt import RFPTState
 
 P0 = jax.tree.map(lambda v: jnp.asarray(v, dtype=float), ch.PARAMS)

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plants import abs_brake as ab
 from rfpt_jax import braking as br
 from rfpt_jax.controllers import ControlInfo, Controller
 from rfpt_jax.experiments import ch12_abs as ch
 from rfpt_jax.loop import FixedStep, simulate
+from rfpt_jax.plants import abs_brake as ab
 
 P0 = jax.tree.map(lambda v: jnp.asarray(v, dtype=float), ch.PARAMS)
 G = 9.81

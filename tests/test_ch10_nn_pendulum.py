@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from plants.cart_pendulum import accelerations
 from rfpt_jax.experiments import base, get
 from rfpt_jax.experiments import ch10_nn_pendulum as ch10
+from rfpt_jax.plants.cart_pendulum import accelerations
 
 
 def test_stored_weights_fit_the_teacher():

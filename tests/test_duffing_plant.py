@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plants.duffing import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, Duffing
+from rfpt_jax.plants.duffing import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, Duffing
 
 PLANT = Duffing()
 P = {k: jnp.asarray(v) for k, v in TRUE_PARAMS.items()}

@@ -19,9 +19,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import rfpt_jax
-from plants import cart_pendulum as cp
-from plants import chua, double_pendulum_cart, fhn, vdp6
 from rfpt_jax.controllers import ControlInfo, Controller
+from rfpt_jax.plants import cart_pendulum as cp
+from rfpt_jax.plants import chua, double_pendulum_cart, fhn, vdp6
 
 
 def f64(tree):

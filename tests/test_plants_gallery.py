@@ -24,7 +24,7 @@ def test_gallery_writes_three_figures(tmp_path, capsys):
 
 def test_free_run_applies_no_control():
     # one 1 ms cycle from the initial state moves along the uncontrolled field of (3.6)-(3.7)
-    from plants import duffing
+    from rfpt_jax.plants import duffing
 
     plant = duffing.Duffing()
     x0 = [duffing.INITIAL_STATE[k] for k in plant.state_names]

@@ -17,11 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from plants.traffic import R2_MAX, TRUE_PARAMS
 from rfpt_jax import cli
 from rfpt_jax import traffic_stationary as ts
 from rfpt_jax.experiments import EXPERIMENTS, get
 from rfpt_jax.experiments import ch11_traffic as ch
+from rfpt_jax.plants.traffic import R2_MAX, TRUE_PARAMS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CONSTANT = {**ch.PARAMS, "nominal": {**ch.PARAMS["nominal"], "amp": 0.0}}

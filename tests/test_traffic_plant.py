@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from traffic_reference import np_rhs, np_V
 
-from plants.traffic import (
+from rfpt_jax.plants.traffic import (
     R2_MAX,
     TRUE_PARAMS,
     Traffic,

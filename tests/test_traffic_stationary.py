@@ -9,8 +9,15 @@ import pytest
 from scipy.optimize import fsolve
 from traffic_reference import np_rhs, np_V
 
-from plants.traffic import R2_MAX, TRUE_PARAMS, approximate_params, rho5, rho5_as_printed, rhs
 from rfpt_jax import traffic_stationary as ts
+from rfpt_jax.plants.traffic import (
+    R2_MAX,
+    TRUE_PARAMS,
+    approximate_params,
+    rho5,
+    rho5_as_printed,
+    rhs,
+)
 
 P = {k: jnp.asarray(v, dtype=float) for k, v in TRUE_PARAMS.items()}
 Q0, R2 = 400.0, 270.0

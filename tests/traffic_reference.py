@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from plants.traffic import TRUE_PARAMS
+from rfpt_jax.plants.traffic import TRUE_PARAMS
 
 
 def np_V(rho, p=TRUE_PARAMS):

@@ -37,12 +37,12 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from plants.cart_pendulum import accelerations
 from rfpt_jax import neural, rfpt
 from rfpt_jax.controllers import ControlInfo, Controller, Measurement, plant_state
 from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
 from rfpt_jax.experiments.ch9_flc_pendulum import DisturbedCartPendulum
 from rfpt_jax.params import as_arrays
+from rfpt_jax.plants.cart_pendulum import accelerations
 from rfpt_jax.rfpt import local_contraction
 
 WEIGHTS = Path(__file__).with_name("ch10_nn_weights.json")

@@ -1,7 +1,7 @@
 """Experiment ``ch11-traffic``: RFPT control of the emission factor of freeway traffic (ch. 11).
 
-Plant (3.16)-(3.23), (3.25), (11.8) in :mod:`plants.traffic`, time in **hours**.  The input is
-the on-ramp flow ``r2`` (veh/h, clipped to ``[0, 522]``), the controlled quantity the emission
+Plant (3.16)-(3.23), (3.25), (11.8) in :mod:`rfpt_jax.plants.traffic`, time in **hours**. The input
+is the on-ramp flow ``r2`` (veh/h, clipped to ``[0, 522]``), the controlled quantity the emission
 factor of segment 3, ``E_f = rho3 v3^3`` (11.17), measured by loop detectors.
 
 Controllers (ch. 11.2, Fig. 11.5), every cycle ``dt_cycle``:
@@ -49,19 +49,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from plants.traffic import (
-    R2_MAX,
-    TRUE_PARAMS,
-    Traffic,
-    approximate_params,
-    emission_factor,
-)
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
 from rfpt_jax import traffic_stationary as ts
 from rfpt_jax.experiments.base import Claim, Experiment, Settings, claim_metric
 from rfpt_jax.loop import FixedStep, SimResult, simulate
 from rfpt_jax.params import as_arrays
+from rfpt_jax.plants.traffic import (
+    R2_MAX,
+    TRUE_PARAMS,
+    Traffic,
+    approximate_params,
+    emission_factor,
+)
 
 HOUR_S = 3600.0
 #: 0.028 h = 100.8 s (ch. 11.2) and 10 s

@@ -1,9 +1,9 @@
 """Experiment ``ch12-abs``: anti-lock braking with the thesis's rule (ch. 12).
 
-Plant (12.1) with the Burckhardt tire (3.27) and Table 3.1 (:mod:`plants.abs_brake`); the true
-and the approximate parameters of ch. 12.3 (``J = 500 kg m^2`` as printed, ``m^ = 2000 kg``,
-``Bv^ = 1``, ``Bw^ = 0.1``, ``tau^ = 1.5 ms``, ``g^ = 10``); the rule's ``Dv_max = 3 g``,
-``Dw_max = 100 rad/s^3``, ``Lambda = 500/s``.  The car starts free rolling at 52 m/s.
+Plant (12.1) with the Burckhardt tire (3.27) and Table 3.1 (:mod:`rfpt_jax.plants.abs_brake`); the
+true and the approximate parameters of ch. 12.3 (``J = 500 kg m^2`` as printed, ``m^ = 2000 kg``,
+``Bv^ = 1``, ``Bw^ = 0.1``, ``tau^ = 1.5 ms``, ``g^ = 10``); the rule's ``Dv_max = 3 g``, ``Dw_max =
+100 rad/s^3``, ``Lambda = 500/s``.  The car starts free rolling at 52 m/s.
 
 Controllers (:mod:`rfpt_jax.braking`):
 
@@ -38,7 +38,9 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from plants.abs_brake import (
+from rfpt_jax import braking
+from rfpt_jax.experiments.base import Claim, Experiment, Settings
+from rfpt_jax.plants.abs_brake import (
     MODEL_PARAMS,
     TRUE_PARAMS,
     AbsBrake,
@@ -46,8 +48,6 @@ from plants.abs_brake import (
     params_copy,
     peak,
 )
-from rfpt_jax import braking
-from rfpt_jax.experiments.base import Claim, Experiment, Settings
 
 PLANT = AbsBrake()
 G_THESIS = 9.81

@@ -1,12 +1,12 @@
 """Experiment ``ch5-chua``: synchronizing two Matsumoto-Chua circuits with RFPT G2 (ch. 5.3).
 
-Plant (3.3)-(3.5) (:mod:`plants.chua`): the slave's ``vC2~`` follows the master's ``vC2`` by
-the control current ``i_u``; response ``vC2~'``; approximate model with the master's ``C1, C2,
-L, G`` and ``Ss^ = -0.05, Sb^ = -3.5``.  Kinematic law (ch. 5.3, called "PI" in the thesis,
-proportional in fact) ``vC2'_d = vC2'_nom + Lambda (vC2_nom - vC2~)`` with the master as the
-nominal (its ``vC2'`` is sensed); tracking error ``e = vC2 - vC2~`` (Fig. 5.6).  G2 (eq. 4.8)
-with ``B = 1, K = -1e4, A = 1e-4``; ``dt_cycle = 10 ms`` (the thesis's maximum step); both
-circuits start at ``vC1 = 1.45305, vC2 = -4.36956, iL = -0.15034``.
+Plant (3.3)-(3.5) (:mod:`rfpt_jax.plants.chua`): the slave's ``vC2~`` follows the master's ``vC2``
+by the control current ``i_u``; response ``vC2~'``; approximate model with the master's ``C1, C2, L,
+G`` and ``Ss^ = -0.05, Sb^ = -3.5``.  Kinematic law (ch. 5.3, called "PI" in the thesis,
+proportional in fact) ``vC2'_d = vC2'_nom + Lambda (vC2_nom - vC2~)`` with the master as the nominal
+(its ``vC2'`` is sensed); tracking error ``e = vC2 - vC2~`` (Fig. 5.6).  G2 (eq. 4.8) with ``B = 1,
+K = -1e4, A = 1e-4``; ``dt_cycle = 10 ms`` (the thesis's maximum step); both circuits start at ``vC1
+= 1.45305, vC2 = -4.36956, iL = -0.15034``.
 
 Cases: ``Lambda=2`` (C1 plain law through the inverse model, C2 RFPT) and ``Lambda=10`` (C1, the
 thesis's Fig. 5.8; C2 is added for reference).
@@ -19,10 +19,10 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from plants.chua import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, MatsumotoChua
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
 from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings, claim_metric
+from rfpt_jax.plants.chua import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, MatsumotoChua
 
 PLANT = MatsumotoChua()
 

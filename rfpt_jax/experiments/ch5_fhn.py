@@ -2,7 +2,7 @@
 with RFPT G2 (thesis ch. 5.2 and 5.2.1).
 
 Plant (3.2) with the slave's input ``u`` as a state and its rate ``v = u'`` as the control
-(:mod:`plants.fhn`); response ``y1''``; approximate model ``a^ = 12, b^ = 1.5, gc^ = 0.5``.
+(:mod:`rfpt_jax.plants.fhn`); response ``y1''``; approximate model ``a^ = 12, b^ = 1.5, gc^ = 0.5``.
 PD law (ch. 5.2) ``y1''_d = x1'' + 2 Lambda (x1' - y1') + Lambda^2 (x1 - y1)``; tracking error
 ``e1 = x1 - y1``.  G2 (eq. 4.8) with ``B = 1, A = 5e-7, K = -1e6``.
 
@@ -33,13 +33,6 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from plants.fhn import (
-    INITIAL_STATE,
-    INITIAL_STATE_NOISE,
-    MODEL_PARAMS,
-    TRUE_PARAMS,
-    FitzHughNagumo,
-)
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt, sensing
 from rfpt_jax.experiments.base import (
@@ -50,6 +43,13 @@ from rfpt_jax.experiments.base import (
     case_metric,
     claim_metric,
     segment,
+)
+from rfpt_jax.plants.fhn import (
+    INITIAL_STATE,
+    INITIAL_STATE_NOISE,
+    MODEL_PARAMS,
+    TRUE_PARAMS,
+    FitzHughNagumo,
 )
 
 PLANT = FitzHughNagumo()

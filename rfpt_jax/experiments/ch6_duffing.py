@@ -25,10 +25,10 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from plants.duffing import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, Duffing
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
 from rfpt_jax.experiments.base import Claim, Experiment, Settings, claim_metric
+from rfpt_jax.plants.duffing import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, Duffing
 
 PLANT = Duffing()
 

@@ -3,9 +3,9 @@ PID, RFPT with a fixed ``A`` and RFPT with the fuzzy-like tuning of ``A`` (thesi
 Figs. 7.3-7.7).
 
 Plant (3.15) with ``M = 20, m1 = m2 = 8, L1 = L2 = 2, g = 9.81``; the approximate model has the
-same structure with ``M^ = 10, m1^ = 4, m2^ = 6`` (:mod:`plants.double_pendulum_cart`).  Only the
-cart is driven; the response is the cart acceleration ``xc''``.  PID (7.5) with ``Lambda = 5/s``;
-``dt_cycle = 1 ms`` (the thesis's max step).
+same structure with ``M^ = 10, m1^ = 4, m2^ = 6`` (:mod:`rfpt_jax.plants.double_pendulum_cart`).
+Only the cart is driven; the response is the cart acceleration ``xc''``.  PID (7.5) with
+``Lambda = 5/s``; ``dt_cycle = 1 ms`` (the thesis's max step).
 
 ==== =================================================================================
 C1   PID through the approximate inverse model (no RFPT)
@@ -37,10 +37,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from plants.double_pendulum_cart import MODEL_PARAMS, TRUE_PARAMS, DoublePendulumCart
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt, tuning
 from rfpt_jax.experiments.base import Claim, Experiment, Settings
+from rfpt_jax.plants.double_pendulum_cart import MODEL_PARAMS, TRUE_PARAMS, DoublePendulumCart
 
 PLANT = DoublePendulumCart()
 N_A = 10

@@ -27,11 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from plants.vdp6 import MODEL_PARAMS, NOMINAL_PARAMS, TRUE_PARAMS, VanDerPol6, nominal
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt, tuning, vs
 from rfpt_jax.experiments.base import Claim, Experiment, Settings
 from rfpt_jax.params import as_arrays
+from rfpt_jax.plants.vdp6 import MODEL_PARAMS, NOMINAL_PARAMS, TRUE_PARAMS, VanDerPol6, nominal
 
 PLANT = VanDerPol6()
 N_A = 3  # number of A_i (static)

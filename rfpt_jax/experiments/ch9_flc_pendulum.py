@@ -1,7 +1,7 @@
 """Experiment ``ch9-flc-pendulum``: balancing the cart-pendulum with a fuzzy logic controller,
 without (C1) and with (C2) RFPT G1 (thesis ch. 9.2-9.3, Figs. 9.6-9.12).
 
-Plant (3.9)-(3.10) (:mod:`plants.cart_pendulum`), ``M=1.5, m=0.5, L=0.1, g=9.8, b=0.2``;
+Plant (3.9)-(3.10) (:mod:`rfpt_jax.plants.cart_pendulum`), ``M=1.5, m=0.5, L=0.1, g=9.8, b=0.2``;
 approximate model ``1.2, 0.8, 0.09, 10, 0.1``.
 
 The FLC (:func:`rfpt_jax.fuzzy.ch9_controller`, rule base of Fig. 9.4) maps
@@ -38,10 +38,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from plants.cart_pendulum import MODEL_PARAMS, TRUE_PARAMS, CartPendulum
 from rfpt_jax import fuzzy, rfpt
 from rfpt_jax.controllers import ControlInfo, Controller, Measurement, plant_state
 from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
+from rfpt_jax.plants.cart_pendulum import MODEL_PARAMS, TRUE_PARAMS, CartPendulum
 from rfpt_jax.rfpt import local_contraction
 
 #: the balancing band: ``|theta| < BAND_DEG`` degrees from the balancing time on

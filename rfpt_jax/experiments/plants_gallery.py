@@ -23,10 +23,10 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from plants import chua, duffing, fhn  # noqa: E402
 from rfpt_jax.controllers import ControlInfo, Controller  # noqa: E402
 from rfpt_jax.experiments.base import Experiment, Settings  # noqa: E402
 from rfpt_jax.loop import FixedStep, simulate  # noqa: E402
+from rfpt_jax.plants import chua, duffing, fhn  # noqa: E402
 
 
 def no_control(n_inputs: int) -> Controller:
