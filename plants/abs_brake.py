@@ -230,7 +230,7 @@ class AbsBrake(AbstractPlant):
     def inverse(self, t: ArrayLike, x: Array, r: Array, model: Params) -> Array:
         """Pressure for wheel jerk ``r`` from (12.4)-(12.5) with the model, the state's torque
         and no friction term (``theta' = 0``); the ch. 12 controllers add ``r theta'_est`` and
-        use their own torque estimate (:mod:`rfpt_jax.braking`)."""
+        use their own torque estimate (:mod:`rfpt_jax.experiments.ch12_abs.rule`)."""
         m = model
         w_dot = jnp.asarray(0.0)
         Tb_dot = -m["J"] * r[0] - m["Bw"] * w_dot

@@ -28,17 +28,20 @@ maximal load, ch. 11.1.1) inside the plant, and ``V`` is evaluated at ``max(rho,
 The inflow ``q0(t)`` is an exogenous boundary input given by the plant's ``inflow`` schedule
 (static structure, numbers in ``params``).  The observed response is the emission factor of
 segment 3, ``E_f = rho3 v3^3`` (11.17).  The approximate inverse used by the controllers is not
-a closed form but the inverse of a cubic fit of the stationary ``E_f``
-(:mod:`rfpt_jax.traffic_stationary`); :meth:`Traffic.inverse` expects the fit coefficients and
-the measured ``q0`` in ``model`` (see :mod:`rfpt_jax.experiments.ch11_traffic`).
+a closed form but the inverse of a cubic fit of the stationary ``E_f`` (:func:`eval_fit`,
+:func:`invert_emission`; the fit itself is computed by
+:mod:`rfpt_jax.experiments.ch11_traffic.stationary`): :meth:`Traffic.inverse` expects the fit
+coefficients and the measured ``q0`` in ``model`` (see :mod:`rfpt_jax.experiments.ch11_traffic`).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -162,6 +165,59 @@ def constant_inflow(t: ArrayLike, params: Params) -> Array:
     return jnp.asarray(params["q0"], dtype=float)
 
 
+#: scales of the fit variables ``w = q0/Q0_SCALE`` and ``s = r2/R2_SCALE`` (ch. 11.1.1)
+Q0_SCALE = 800.0
+R2_SCALE = R2_MAX
+
+
+def _basis(z: ArrayLike, degree: int = 3) -> Array:
+    z = jnp.asarray(z, dtype=float)
+    return jnp.stack([z**k for k in range(degree + 1)], axis=-1)
+
+
+def eval_fit(coef: Float[Array, "4 4 ..."], q0: ArrayLike, r2: ArrayLike) -> Array:
+    """``sum_jk coef[j, k] (q0/800)^j (r2/522)^k``: shape ``broadcast(q0, r2) + coef.shape[2:]``."""
+    q0, r2 = jnp.broadcast_arrays(jnp.asarray(q0, dtype=float), jnp.asarray(r2, dtype=float))
+    ws = _basis(q0 / Q0_SCALE)[..., :, None] * _basis(r2 / R2_SCALE)[..., None, :]
+    return jnp.tensordot(ws, coef, axes=([-2, -1], [0, 1]))
+
+
+@functools.partial(jax.jit, static_argnames="iters")
+def invert_emission(
+    coef: Float[Array, "4 4"],
+    q0: ArrayLike,
+    E_target: ArrayLike,
+    r2_max: ArrayLike = R2_MAX,
+    iters: int = 60,
+) -> Array:
+    """``r2 = E_f^{-1}(q0, E_target)`` on the fit, clipped to ``[0, r2_max]`` (ch. 11.2).
+
+    The fitted ``E_f`` increases with ``r2`` (checked on the grid), so the root is bracketed by
+    bisection on ``[0, r2_max]``; a target below ``E_f(q0, 0)`` gives 0, above
+    ``E_f(q0, r2_max)`` gives ``r2_max``.  A final Newton step with the bisection result held
+    constant gives the exact derivatives ``dr2/dE = 1/E_f'`` for reverse and forward mode.
+    """
+    q0 = jnp.asarray(q0, dtype=float)
+    E_target = jnp.asarray(E_target, dtype=float)
+
+    def E(r):
+        return eval_fit(coef, q0, r)
+
+    def body(_, lohi):
+        lo, hi = lohi
+        mid = 0.5 * (lo + hi)
+        below = E(mid) < E_target
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    zero = jnp.zeros_like(E_target)
+    lo, hi = jax.lax.fori_loop(0, iters, body, (zero, zero + r2_max))
+    rb = jax.lax.stop_gradient(0.5 * (lo + hi))
+    slope = jax.grad(lambda r: E(r))(rb)
+    r = rb - (E(rb) - E_target) / slope
+    r = jnp.where(E(0.0) >= E_target, 0.0, jnp.where(E(r2_max) <= E_target, r2_max, r))
+    return jnp.clip(r, 0.0, r2_max)
+
+
 class Traffic(AbstractPlant):
     """Four freeway segments with an on-ramp at segment 2, controlled by the ramp flow ``r2``.
 
@@ -193,7 +249,5 @@ class Traffic(AbstractPlant):
         stationary ``E_f`` and ``model["q0"]`` the measured inflow; the result lies in
         ``[0, model["r2_max"]]``.
         """
-        from rfpt_jax.traffic_stationary import invert_emission
-
         r2 = invert_emission(model["fit"], model["q0"], r[0], model["r2_max"])
         return jnp.reshape(r2, (1,))

@@ -45,6 +45,7 @@ import numpy as np
 
 from rfpt_jax.outputs import atomic_directory, write_json
 from rfpt_jax.precision import enable_x64
+from rfpt_jax.signals import ShapeError
 
 if TYPE_CHECKING:
     from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings
@@ -203,15 +204,18 @@ def parse_controllers(text: str | None, known: Sequence[str]) -> tuple[str, ...]
 
 def plan_run(args: argparse.Namespace) -> RunPlan:
     """Validate everything a run needs; raise :class:`UsageError` on the first mistake."""
-    from rfpt_jax.experiments import EXPERIMENTS
+    from rfpt_jax.experiments import ExperimentError, get
     from rfpt_jax.params import ParameterPathError, set_path
 
     name, assignments, file_controllers = args.experiment, [], None
+    relative_to = None  # a file reference on the command line: relative to the current directory
     if name.endswith(".toml"):
         name, assignments, file_controllers = load_run_file(name)
-    if name not in EXPERIMENTS:
-        raise UsageError(f"unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}")
-    exp = EXPERIMENTS[name]
+        relative_to = Path(args.experiment).resolve().parent
+    try:
+        exp = get(name, relative_to=relative_to)
+    except ExperimentError as e:
+        raise UsageError(str(e)) from None
 
     params: dict[str, Any] = dict(exp.params)
     sim: dict[str, float | int] = {}
@@ -407,8 +411,9 @@ def execute(plan: RunPlan) -> dict[str, Any]:
         f"window=[{s.window[0]:g}, {s.window[1]:g}] {unit}",
         flush=True,
     )
-    head = ["controller", f"rms_{en}", f"max_abs_{en}", "diverged", "compile_s", "run_s"]
-    widths = [max([10, *(len(k) for k in keys)])] + [12] * 3 + [9, 9]
+    head = ["controller", f"rms_{en}", f"max_abs_{en}", "diverged", "stability"]
+    head += ["compile_s", "run_s"]
+    widths = [max([10, *(len(k) for k in keys)])] + [12] * 3 + [17, 9, 9]
     if pairs:  # an experiment may have no controllers (plants-gallery)
         _print_row(head, widths)
     by_pair: dict[tuple[str, str | None], ControllerRun] = {}
@@ -419,13 +424,13 @@ def execute(plan: RunPlan) -> dict[str, Any]:
         div = _fmt(m["diverged"]) + (
             f" @{m['diverged_at_s']:.3g}s" if m["diverged_at_s"] is not None else ""
         )
-        empty = not m["window_samples"]  # diverged before the window: nothing measured
         _print_row(
             [
                 name,
-                "-" if empty else _fmt(m[f"rms_{en}"]),
-                "-" if empty else _fmt(m[f"max_abs_{en}"]),
+                _fmt(m[f"rms_{en}"]),  # inf: diverged; "-": no window samples
+                _fmt(m[f"max_abs_{en}"]),
                 div,
+                m["stability"],
                 f"{run.compile_s:.2f}",
                 f"{run.run_s:.2f}",
             ],
@@ -454,12 +459,18 @@ def execute(plan: RunPlan) -> dict[str, Any]:
 
 
 def cmd_list() -> int:
-    """Print one line per experiment: name and description."""
-    from rfpt_jax.experiments import EXPERIMENTS
+    """Print one line per experiment: name and description (the thesis's, then those
+    installed packages register through the ``rfpt_jax.experiments`` entry points)."""
+    from rfpt_jax.experiments import ExperimentError, get, names
 
-    width = max(len(n) for n in EXPERIMENTS)
-    for name, exp in EXPERIMENTS.items():
-        print(f"{name.ljust(width)}  {exp.description}")
+    known = names()
+    width = max(len(n) for n in known)
+    for name in known:
+        try:
+            text = get(name).description
+        except ExperimentError as e:
+            text = f"(does not load: {e})"
+        print(f"{name.ljust(width)}  {text}")
     return 0
 
 
@@ -519,7 +530,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         try:
             if args.dask_workers is not None or args.scheduler:
-                from distributed import Client, LocalCluster
+                try:
+                    from distributed import Client, LocalCluster
+                except ImportError:
+                    flag = "--scheduler" if args.scheduler else "--dask-workers"
+                    raise UsageError(
+                        f"{flag} needs the Dask distributed scheduler: pip install 'rfpt_jax[dask]'"
+                    ) from None
 
                 if args.scheduler:
                     client = Client(args.scheduler)
@@ -634,10 +651,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "tune":
             return cmd_tune(args)
         plan = plan_run(args)
-    except UsageError as e:
+        execute(plan)
+    except (UsageError, ShapeError) as e:  # a shape error is the user's plant or tracking
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    execute(plan)
     return 0
 
 

@@ -49,6 +49,7 @@ from jaxtyping import Array, ArrayLike, Bool
 from rfpt_jax.kinematic import Law, Tracking
 from rfpt_jax.plant import AbstractPlant
 from rfpt_jax.rfpt import RFPTState, Transform, local_contraction
+from rfpt_jax.signals import ShapeError, vector
 
 
 class Measurement(NamedTuple):
@@ -99,15 +100,46 @@ def _aux(transform: Transform, state) -> Array | None:
 
 
 class Controller(NamedTuple):
+    """A discrete controller: ``init(params, meas) -> state`` and
+    ``update(state, meas, params, dt) -> (ControlInfo, state)`` (see the module docstring).
+
+    ``rfpt_key`` names the controller's RFPT parameter group ``params["rfpt"][rfpt_key]``
+    (``None`` without a transform): declared once, by the builder that reads it, so that sweeps
+    and tuning can say ``rfpt.A`` for "this controller's ``A``".
+    """
+
     init: Callable[[Mapping[str, Any], Measurement], Any]
     update: Callable[..., tuple[ControlInfo, Any]]
+    rfpt_key: str | None = None
 
 
 TrackingFn = Callable[[Measurement, Mapping[str, Any]], Tracking]
 
 
-def _desired(law: Law, tracking: TrackingFn, law_state, meas, params, dt):
+def _tracked(tracking: TrackingFn, meas: Measurement, params) -> Tracking:
+    """``tracking(meas, params)`` with every coordinate 1-D and of the shape of ``q`` (a SISO
+    scalar becomes ``(1,)``; a one-element coordinate is broadcast, as arithmetic would); any
+    other mismatch is one :class:`~rfpt_jax.signals.ShapeError`."""
     tr = tracking(meas, params)
+    if not isinstance(tr, Tracking):
+        raise ShapeError(f"tracking(meas, params) returned a {type(tr).__name__}, not a Tracking")
+    q = vector(tr.q, "tracking(meas, params).q")
+    out = {}
+    for f, v in tr._asdict().items():
+        v = vector(v, f"tracking(meas, params).{f}")
+        if v.shape != q.shape:
+            if v.shape != (1,):
+                raise ShapeError(
+                    f"tracking(meas, params).{f} has shape {v.shape}, q has {q.shape}: "
+                    "every coordinate needs the shape of q (or one element)"
+                )
+            v = jnp.broadcast_to(v, q.shape)
+        out[f] = v
+    return Tracking(**out)
+
+
+def _desired(law: Law, tracking: TrackingFn, law_state, meas, params, dt):
+    tr = _tracked(tracking, meas, params)
     r_d, law_state = law.update(law_state, tr, params["kinematic"]["Lambda"], dt)
     return tr, r_d, law_state
 
@@ -126,7 +158,7 @@ def _law_and_transform_init(law: Law, tracking: TrackingFn, transform_init: Call
     """``init`` of a controller whose state is ``(law state, transform state)``."""
 
     def init(params, meas):
-        shape = tracking(meas, params).q.shape
+        shape = _tracked(tracking, meas, params).q.shape
         return law.init(shape), transform_init(shape)
 
     return init
@@ -136,7 +168,7 @@ def inverse_dynamics(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Co
     """Kinematic law through the approximate inverse model, no adaptation (C3)."""
 
     def init(params, meas):
-        return law.init(tracking(meas, params).q.shape)
+        return law.init(_tracked(tracking, meas, params).q.shape)
 
     def update(state, meas, params, dt):
         _, r_d, state = _desired(law, tracking, state, meas, params, dt)
@@ -166,7 +198,7 @@ def response_rfpt(
         )
         return info, (law_state, g_state)
 
-    return Controller(init, update)
+    return Controller(init, update, key)
 
 
 def force_rfpt(
@@ -198,7 +230,7 @@ def force_rfpt(
         )
         return info, (law_state, g_state)
 
-    return Controller(init, update)
+    return Controller(init, update, key)
 
 
 def fixed_point_mrac(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Controller:
@@ -256,7 +288,7 @@ def recalculated(
     second = law if second_law is None else second_law
 
     def init(params, meas):
-        tr = tracking(meas, params)
+        tr = _tracked(tracking, meas, params)
         shape = tr.q.shape
         g_state = transform.init(shape) if transform is not None else None
         return RecalculatedState(law.init(shape), second.init(shape), g_state, tr.q, tr.q_d)
@@ -286,4 +318,4 @@ def recalculated(
         dG = local_contraction(lambda x: transform.step(x, r_d, f(second_stage(x)[0]), g), rho)
         return ControlInfo(u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(rho, g)), new
 
-    return Controller(init, update)
+    return Controller(init, update, None if transform is None else key)

@@ -32,6 +32,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from rfpt_jax.controllers import Controller, Measurement
 from rfpt_jax.plant import AbstractPlant
 from rfpt_jax.precision import require_x64
+from rfpt_jax.signals import vector
 
 
 class FixedStep(eqx.Module):
@@ -102,9 +103,14 @@ class Metrics(NamedTuple):
     sum_reversal: Float[Array, ""]
 
     @property
-    def rms(self) -> Array:
+    def rms(self) -> Float[Array, "*batch ne"]:
+        """RMS of each tracking error over the window: ``inf`` for a run that diverged (the
+        window's samples before it say nothing about the run), ``NaN`` for one without window
+        samples; never a misleading 0.  Works on vmapped metrics (any leading batch shape)."""
         count = jnp.maximum(self.count, 1).astype(self.sum_sq.dtype)
-        return jnp.sqrt(self.sum_sq / count[..., None])  # works on vmapped metrics too
+        rms = jnp.sqrt(self.sum_sq / count[..., None])
+        rms = jnp.where((self.count == 0)[..., None], jnp.nan, rms)
+        return jnp.where(self.diverged[..., None], jnp.inf, rms)
 
 
 class SimResult(NamedTuple):
@@ -204,7 +210,7 @@ def _guarded_step(plant, integrator):
 
     def step(params, t, dt, x, u):
         x_new, ok = _integrate_cycle(plant, integrator, params, t, dt, x, u)
-        r_obs = plant.response(t + dt, x_new, u, params["plant"])
+        r_obs = vector(plant.response(t + dt, x_new, u, params["plant"]), "plant.response")
         return (x_new, r_obs), ok
 
     @jax.custom_vjp
@@ -262,15 +268,17 @@ def simulate(
     if checkpoint < 0:
         raise ValueError(f"checkpoint must be a non-negative number of cycles, got {checkpoint}")
     integrator = FixedStep() if integrator is None else integrator
+    nx, nu = len(plant.state_names), len(plant.input_names)
     step = _guarded_step(plant, integrator)
-    x0 = jnp.asarray(initial_state, dtype=float)
+    x0 = vector(jnp.asarray(initial_state, dtype=float), "initial_state", nx)
     dt = jnp.asarray(dt_cycle, dtype=float)
     t_start, t_end = (-jnp.inf, jnp.inf) if window is None else window
-    u_zero = jnp.zeros(len(plant.input_names))
-    r_obs0 = plant.response(t0, x0, u_zero, params["plant"])
+    u_zero = jnp.zeros(nu)
+    r_obs0 = vector(plant.response(t0, x0, u_zero, params["plant"]), "plant.response(t, x, u)")
     meas0 = Measurement(jnp.asarray(t0, dtype=float), x0, r_obs0, jnp.asarray(False))
     c_state0 = controller.init(params, meas0)
-    e0 = error_fn(meas0.t, x0, params)
+    e0 = vector(error_fn(meas0.t, x0, params), "error_fn(t, x, params)")
+    names = ", ".join(plant.input_names)
     metrics0 = Metrics(
         sum_sq=jnp.zeros_like(e0),
         max_abs=jnp.zeros_like(e0),
@@ -292,6 +300,11 @@ def simulate(
         t = t0 + jnp.asarray(n, dtype=dt.dtype) * dt
         meas = Measurement(t, x, r_obs, started)
         info, c_new = controller.update(c_state, meas, params, dt)
+        info = info._replace(
+            u=vector(info.u, f"the controller's control u (plant inputs: {names})", nu),
+            r_d=vector(info.r_d, "the controller's desired response r_d"),
+            r=vector(info.r, "the controller's response r"),
+        )
         x_new, r_obs_new, ok = step(params, t, dt, x, info.u)
         finite = (
             jnp.all(jnp.isfinite(x_new))
@@ -304,7 +317,7 @@ def simulate(
         x_next, c_next, r_obs_next, u_applied = keep(
             (x_new, c_new, r_obs_new, info.u), (x, c_state, r_obs, u_prev)
         )
-        e = error_fn(t, x, params)
+        e = vector(error_fn(t, x, params), "error_fn(t, x, params)", e0.shape[0])
         in_window = (t >= t_start) & (t <= t_end) & ~m.diverged
         newly_diverged = ~m.diverged & ~finite
         dG = jnp.asarray(info.dG, dtype=x.dtype)

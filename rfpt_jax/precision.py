@@ -2,8 +2,10 @@
 
 RFPT multiplies huge ``K`` by tiny ``A`` and subtracts ``K`` again (eq. 4.6/4.8): with
 ``K = -1e6`` and ``A = 5e-7`` the result cancels catastrophically in float32.  The library
-therefore refuses to simulate unless JAX runs in 64-bit mode.  The CLI turns it on at entry;
-library users call :func:`enable_x64` (or set ``JAX_ENABLE_X64=1``) before creating arrays.
+therefore runs in 64-bit mode: importing any part of :mod:`rfpt_jax` turns it on (the package's
+``__init__`` calls :func:`enable_x64` before anything else), in any import order, before any
+array is built.  A user who turns it off again afterwards gets :class:`PrecisionError` from
+:func:`rfpt_jax.simulate` instead of float32 garbage.
 """
 
 from __future__ import annotations

@@ -22,7 +22,10 @@ from typing import TYPE_CHECKING, Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
+from rfpt_jax import plotting
 from rfpt_jax.params import as_arrays
 
 if TYPE_CHECKING:
@@ -107,15 +110,6 @@ def collect_series(
     return out
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _envelope(t: np.ndarray, y: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Peak of ``|y|`` in ``n_bins`` equal time bins (bin centers, peaks; NaNs ignored)."""
     n = len(t)
@@ -172,13 +166,10 @@ def _plot_rows(
     """One log-axis row per controller: ``|value|`` each cycle (thin), its peak per time bin
     (bold), the RMS over the metric window (dashed), the time before the window (gray) and the
     divergence time (red; values after it are frozen by the loop and not drawn)."""
-    plt = _pyplot()
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     n = len(series)
     height = 1.75 * n + 1.4
-    fig, axes = plt.subplots(n, 1, figsize=(11, height), sharex=True, squeeze=False)
+    fig, axes = plotting.subplots(n, 1, figsize=(11, height), sharex=True, squeeze=False)
     axes = axes[:, 0]
     ylim = _shared_ylim(list(values.values()), list(rms.values()))
     bin_s, any_div = 0.0, False
@@ -227,7 +218,7 @@ def _plot_rows(
     )
     fig.tight_layout(rect=(0, 0, 1, top))
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 
@@ -293,9 +284,8 @@ def plot_response_scatter(
     panel per run, with the diagonal ``r_obs = r_d`` (thesis Figs. 5.2, 5.5: "in the ideal
     case one single straight line").  Each panel has its own square axes around the central
     99% of its points (runs can differ by orders of magnitude)."""
-    plt = _pyplot()
     rows, cols = _grid(len(series))
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows + 0.6), squeeze=False)
+    fig, axes = plotting.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows + 0.6), squeeze=False)
     w0, w1 = settings.window
     picked: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, s in series.items():
@@ -345,7 +335,7 @@ def plot_response_scatter(
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 
@@ -356,10 +346,11 @@ def plot_controls(
     settings: Settings,
 ) -> Path:
     """The applied control ``u`` over time, one row per run, linear axis (thesis Fig. 5.7)."""
-    plt = _pyplot()
     n = len(series)
     height = 1.75 * n + 1.0
-    fig, axes = plt.subplots(n, 1, figsize=(11, height), sharex=True, sharey=True, squeeze=False)
+    fig, axes = plotting.subplots(
+        n, 1, figsize=(11, height), sharex=True, sharey=True, squeeze=False
+    )
     name_u = exp.plant.input_names[0]
     for ax, (name, s) in zip(axes[:, 0], series.items(), strict=True):
         if s.u is None:
@@ -381,7 +372,7 @@ def plot_controls(
     fig.suptitle(f"{exp.name}: control signal {name_u}", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 

@@ -178,6 +178,10 @@ def vector(sigmoid: Sigmoid = tanh, eps: float = 1e-12) -> Transform:
     return _transform(step, sigmoid, _vector_gap)
 
 
+#: :func:`vector` under the name the top-level namespace exports it by
+vector_form = vector
+
+
 def local_contraction(G: Callable[[Array], Array], x: Array) -> Array:
     """``|G'(x)|`` of an iteration ``x -> G(x)``: forward mode (``jax.jvp``) for a scalar
     quantity, the spectral norm of the forward-mode Jacobian for a vector (a norm below 1 is

@@ -141,7 +141,7 @@ def resolve_path(exp, controller: str, name: str) -> str:
     """``rfpt.A`` -> ``rfpt.G2.A`` for a controller whose transform is G2; checks the path."""
     parts = name.split(".")
     if parts[0] == "rfpt" and len(parts) == 2:
-        key = exp.rfpt_keys.get(controller)
+        key = exp.rfpt_key(controller)
         if key is None:
             raise SweepConfigError(
                 f"grid.{name!r}: controller {controller} has no RFPT transform to sweep"

@@ -95,6 +95,8 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
         else:
             vals, xs, ys = _panel_2d(sub[var], dims, labels)
             vals = np.asarray(vals, dtype=float)
+            # diverged points have an infinite RMS: blank, like points without samples
+            vals = np.where(np.isfinite(vals), vals, np.nan)
             z = np.log10(np.where(vals > 0, vals, np.nan)) if log else vals
             image = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis_r")
             if np.isfinite(z).any():

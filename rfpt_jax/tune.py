@@ -245,8 +245,9 @@ def _resolve(exp, controller: str, name: str, where: str) -> str:
     """``rfpt.X`` -> the controller's own transform's ``X``; the path (a value or a group)
     must exist."""
     parts = name.split(".")
-    if parts[0] == "rfpt" and len(parts) == 2 and controller in exp.rfpt_keys:
-        name = f"rfpt.{exp.rfpt_keys[controller]}.{parts[1]}"
+    key = exp.rfpt_key(controller)
+    if parts[0] == "rfpt" and len(parts) == 2 and key is not None:
+        name = f"rfpt.{key}.{parts[1]}"
     try:
         get_node(exp.params, name)
     except ParameterPathError as e:

@@ -25,6 +25,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from rfpt_jax import plotting
 from rfpt_jax.outputs import finite_or_none
 from rfpt_jax.params import get_node
 from rfpt_jax.tune import Problem, TuneResult, start
@@ -171,10 +172,6 @@ def run_config(problem: Problem, theta: Mapping[str, Any]) -> str:
 def write_figures(
     out: Path, problem: Problem, result: TuneResult, summary: Mapping[str, Any]
 ) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from rfpt_jax.experiments import EXPERIMENTS
     from rfpt_jax.experiments.base import Settings, simulate_controller
@@ -184,7 +181,7 @@ def write_figures(
     exp = EXPERIMENTS[cfg.run.experiment]
     title = f"rfpt tune {exp.name} {cfg.run.controller}"
     # loss per step
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plotting.subplots(figsize=(7, 4.5))
     h = result.history
     for s in range(h.shape[1]):
         (line,) = ax.plot(
@@ -203,7 +200,7 @@ def write_figures(
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "loss.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     # before / after tracking
     settings = Settings(cfg.run.dt_cycle, cfg.run.horizon, cfg.run.window[0], cfg.run.substeps)
     best = summary["best_start"]
@@ -213,7 +210,9 @@ def write_figures(
         runs.append(("heuristic", problem.scenario_params(problem.theta0, 0, True), "tab:orange"))
     runs.append(("tuned", problem.scenario_params(theta1, 0), "tab:blue"))
     zeta = [p for p in cfg.params if p.path.endswith("zeta_knots")]
-    fig, axes = plt.subplots(2 if zeta else 1, 1, figsize=(9, 7 if zeta else 4.5), squeeze=False)
+    fig, axes = plotting.subplots(
+        2 if zeta else 1, 1, figsize=(9, 7 if zeta else 4.5), squeeze=False
+    )
     ax = axes[0, 0]
     err = cfg.objective.errors[0]
     en = exp.error_names[err]
@@ -248,7 +247,7 @@ def write_figures(
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "tracking.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def print_summary(summary: Mapping[str, Any]) -> None:

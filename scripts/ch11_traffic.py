@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from rfpt_jax.cli import main as rfpt_main
-from rfpt_jax.experiments import EXPERIMENTS
+from rfpt_jax.experiments import register
 from rfpt_jax.experiments import ch11_traffic as ch
 
 
@@ -36,7 +36,7 @@ def main() -> int:
     out = Path(args.out)
     t0 = time.perf_counter()
     full = functools.partial(ch.extend_outputs, sweep=not args.quick, plant_scaled=not args.quick)
-    EXPERIMENTS[ch.EXPERIMENT.name] = dataclasses.replace(ch.EXPERIMENT, extend=full)
+    register(dataclasses.replace(ch.EXPERIMENT, extend=full), replace=True)
     code = rfpt_main(["run", "ch11-traffic", "--out", str(out)])
     if code:
         return code

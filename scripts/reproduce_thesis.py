@@ -14,13 +14,13 @@ import sys
 from pathlib import Path
 
 from rfpt_jax.cli import main as rfpt_main
-from rfpt_jax.experiments import EXPERIMENTS
+from rfpt_jax.experiments import names
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs")
-    ap.add_argument("experiments", nargs="*", default=sorted(EXPERIMENTS))
+    ap.add_argument("experiments", nargs="*", default=names())
     args = ap.parse_args()
     failed = 0
     for name in args.experiments:

@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rfpt_jax import braking as br
 from rfpt_jax.controllers import Measurement
 from rfpt_jax.experiments import ch12_abs as ch
+from rfpt_jax.experiments.ch12_abs import rule as br
 from rfpt_jax.loop import FixedStep, simulate
 from rfpt_jax.plants import abs_brake as ab
 from rfpt_jax.rfpt import RFPTState

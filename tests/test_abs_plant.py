@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rfpt_jax import braking as br
 from rfpt_jax.controllers import ControlInfo, Controller
 from rfpt_jax.experiments import ch12_abs as ch
+from rfpt_jax.experiments.ch12_abs import rule as br
 from rfpt_jax.loop import FixedStep, simulate
 from rfpt_jax.plants import abs_brake as ab
 

@@ -1,7 +1,8 @@
 """Experiment ``ch12-abs``: the required cases' stops against the physical limit, the
 ``summary.json`` schema and claims, figures, the initial-speed x road sweep, the generic loop.
 
-One :class:`~rfpt_jax.braking_runs.Runner` (16 s horizon, one compile per controller) runs the
+One :class:`~rfpt_jax.experiments.ch12_abs.runs.Runner` (16 s horizon, one compile per
+controller) runs the
 six cases the summary must have; measured values (J = 500, 1 ms cycle) are in the comments.
 """
 
@@ -13,9 +14,9 @@ import math
 
 import pytest
 
-from rfpt_jax import braking_runs as R
 from rfpt_jax.experiments import base, get
 from rfpt_jax.experiments import ch12_abs as ch
+from rfpt_jax.experiments.ch12_abs import runs as R
 from rfpt_jax.outputs import finite_or_none
 
 SETTINGS = dataclasses.replace(ch.SETTINGS, horizon=16.0)
@@ -123,7 +124,7 @@ def test_sweep_point_equals_single_run(runs, tmp_path):
     point = disk.sel({"initial_state.v": 15.0, "plant.road": 1.0})
     runner, _ = runs  # a 16 s run: the state is frozen at the stop, so the horizon does not matter
     single = runner.run(
-        ch.AbsCase("x", "rule", "v0 = 15, wet", {"initial_state.v": 15.0, "plant.road": 1.0})
+        base.Case("x", "v0 = 15, wet", {"initial_state.v": 15.0, "plant.road": 1.0}, ("rule",))
     ).metrics
     assert float(point["stop_distance_m"]) == pytest.approx(single["stop_distance_m"], rel=1e-9)
     assert float(point["limit_distance_m"]) == pytest.approx(single["limit_distance_m"], rel=1e-9)

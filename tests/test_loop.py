@@ -339,14 +339,20 @@ def test_bad_save_every_rejected():
         run_fn("C6", 0)(PARAMS)
 
 
-def test_precision_error_without_x64():
+def test_float64_in_any_import_order_and_guard_when_turned_off():
+    # importing any part of rfpt_jax first turns float64 on (nothing is built at import time,
+    # so ch. 10's network is float64 too); turning it off afterwards makes simulate refuse
     code = textwrap.dedent(
         """
         import jax
         assert not jax.config.read("jax_enable_x64")
+        from rfpt_jax.experiments import ch10_nn_pendulum as ch10   # a chapter module first
+        import jax.numpy as jnp
+        assert jnp.zeros(1).dtype == jnp.float64
+        assert ch10._network().layers[0].weight.dtype == jnp.float64
         import rfpt_jax
-        from rfpt_jax.experiments import get
-        exp = get("ch6-duffing")
+        exp = rfpt_jax.get("ch6-duffing")
+        jax.config.update("jax_enable_x64", False)
         try:
             rfpt_jax.simulate(exp.plant, exp.controllers["C6"](), exp.params,
                               [2.0, 2.0, 3.0, 3.0], dt_cycle=1e-3, n_cycles=10,
@@ -358,6 +364,12 @@ def test_precision_error_without_x64():
         """
     )
     env = {**os.environ, "JAX_ENABLE_X64": "0", "JAX_PLATFORMS": "cpu"}
+    for first in ("rfpt_jax.plants.duffing", "rfpt_jax.experiments"):
+        head = f"import {first}\nimport jax.numpy as jnp\nassert jnp.ones(2).dtype == jnp.float64\n"
+        proc = subprocess.run(
+            [sys.executable, "-c", head], env=env, capture_output=True, text=True, timeout=120
+        )
+        assert proc.returncode == 0, (first, proc.stderr)
     proc = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
     )
@@ -391,14 +403,34 @@ def test_gradient_finite_at_diverged_point():
 
 
 def test_metrics_rms_of_vmapped_result():
-    # each batch member is divided by its own count: use members with different counts
+    # each batch member is divided by its own count; the diverged member's RMS is inf, not the
+    # RMS of its few samples before the divergence (nor 0)
     run = run_fn("C6", 6, save=False)
     batch = jax.jit(jax.vmap(lambda B, K: run(with_g2(PARAMS, A=f64(1e-2), B=B, K=K))))(
         jnp.array([1.0, -1.0, 1.0]), jnp.array([-100.0, -1e12, -100.0])
     )
     counts = np.asarray(batch.metrics.count)
     assert counts[0] != counts[1]
+    assert np.asarray(batch.metrics.diverged).tolist() == [False, True, False]
     rms = np.asarray(batch.metrics.rms)
     assert rms.shape == (3, 2)
     expected = np.sqrt(np.asarray(batch.metrics.sum_sq) / counts[:, None])
-    np.testing.assert_allclose(rms, expected, rtol=1e-14)
+    np.testing.assert_allclose(rms[[0, 2]], expected[[0, 2]], rtol=1e-14)
+    assert np.all(np.isposinf(rms[1]))
+
+
+def test_metrics_rms_without_window_samples_is_nan():
+    exp = get("ch6-duffing")
+    res = rfpt_jax.simulate(
+        exp.plant,
+        exp.controllers["C6"](),
+        PARAMS,
+        exp.initial_state(PARAMS),
+        dt_cycle=1e-3,
+        n_cycles=5,
+        error_fn=exp.error_fn,
+        window=(1.0, 2.0),  # after the horizon: no samples
+        save=False,
+    )
+    assert int(res.metrics.count) == 0 and not bool(res.metrics.diverged)
+    assert np.all(np.isnan(np.asarray(res.metrics.rms)))

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from rfpt_jax import cli
-from rfpt_jax import traffic_stationary as ts
-from rfpt_jax.experiments import EXPERIMENTS, get
+from rfpt_jax.experiments import EXPERIMENTS, get, register, registry
 from rfpt_jax.experiments import ch11_traffic as ch
+from rfpt_jax.experiments.ch11_traffic import stationary as ts
 from rfpt_jax.plants.traffic import R2_MAX, TRUE_PARAMS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -183,7 +183,8 @@ def test_cli_run_and_extend_outputs(short, tmp_path, capsys, monkeypatch):
     exp = EXPERIMENTS["ch11-traffic"]
     assert exp.extend is not None and exp.time_unit == "h"
     quick = functools.partial(ch.extend_outputs, records=short, sweep=False, plant_scaled=False)
-    monkeypatch.setitem(EXPERIMENTS, "ch11-traffic", dataclasses.replace(exp, extend=quick))
+    monkeypatch.setattr(registry, "_REGISTERED", dict(registry._REGISTERED))  # undone after
+    register(dataclasses.replace(exp, extend=quick), replace=True)
     out = tmp_path / "run"
     argv = ["run", "ch11-traffic", "--out", str(out), "--horizon", "0.28", "--controllers"]
     assert cli.main([*argv, "C1-exact", "--set", "sim.window_start=0.1"]) == 0

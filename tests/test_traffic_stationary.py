@@ -9,7 +9,7 @@ import pytest
 from scipy.optimize import fsolve
 from traffic_reference import np_rhs, np_V
 
-from rfpt_jax import traffic_stationary as ts
+from rfpt_jax.experiments.ch11_traffic import stationary as ts
 from rfpt_jax.plants.traffic import (
     R2_MAX,
     TRUE_PARAMS,

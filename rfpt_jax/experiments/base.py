@@ -25,11 +25,15 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+from rfpt_jax.chatter import summarize
 from rfpt_jax.controllers import Controller
 from rfpt_jax.loop import FixedStep, SimResult, simulate
+from rfpt_jax.params import as_arrays, set_path
 from rfpt_jax.plant import AbstractPlant
+from rfpt_jax.stability import DEFAULT_TOLERANCE, classify
 
 
 @dataclass(frozen=True)
@@ -100,22 +104,44 @@ class Case:
     controllers: tuple[str, ...] | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Experiment:
+    """A plant, its parameters and controllers, and how a run of it is measured.
+
+    Only what is specific to the system is required: ``name``, ``plant``, ``params``,
+    ``settings``, ``controllers``, ``error_fn`` and ``error_names``.
+
+    * ``params``: the parameter tree (dotted paths for ``--set``, sweeps and tuning):
+      ``params["plant"]`` the true plant's values, ``params["model"]`` the approximate
+      model's, ``params["kinematic"]["Lambda"]``, ``params["rfpt"][key]`` the ``A, B, K`` of
+      each transform, ``params["initial_state"]`` one value per state name;
+    * ``controllers``: name -> a function of no arguments returning a
+      :class:`~rfpt_jax.controllers.Controller` (or the controller itself); a controller built
+      with an RFPT transform carries its parameter group (``Controller.rfpt_key``), so
+      ``rfpt.A`` in a sweep means that controller's ``A``;
+    * ``error_fn(t, x, params) -> e``: the tracking errors, shape ``(len(error_names),)`` (a
+      scalar for one error), whose RMS over the window is the run's headline number;
+    * ``initial_state(params) -> x0`` (shape ``(len(plant.state_names),)``): by default
+      ``params["initial_state"]`` read in ``plant.state_names`` order.
+    """
+
     name: str
-    description: str
     plant: AbstractPlant
     params: Mapping[str, Any]
     settings: Settings
     controllers: Mapping[str, Callable[[], Controller]]
-    initial_state: Callable[[Mapping[str, Any]], jax.Array]
     error_fn: Callable[[jax.Array, jax.Array, Mapping[str, Any]], jax.Array]
     error_names: tuple[str, ...]
+    description: str = ""
+    initial_state: Callable[[Mapping[str, Any]], jax.Array] | None = None
     claims: tuple[Claim, ...] = ()
     labels: Mapping[str, str] = field(default_factory=dict)
-    #: controller -> its RFPT parameter group under ``params["rfpt"]`` (``"C6": "G2"``), so a
-    #: sweep can say ``rfpt.A`` for "the A of this controller's transform".
+    #: controller -> its RFPT parameter group under ``params["rfpt"]``, only for a controller
+    #: whose builder does not declare it (``Controller.rfpt_key``)
     rfpt_keys: Mapping[str, str] = field(default_factory=dict)
+    #: the RMS of the primary error up to which a bounded run counts as ``converged``
+    #: (:func:`rfpt_jax.stability.classify`; the sweeps' default)
+    tolerance: float = DEFAULT_TOLERANCE
     #: the experiment's cases (empty: each controller runs once, the ch. 6 schema)
     cases: tuple[Case, ...] = ()
     #: figures ``rfpt run`` writes, by kind (see :func:`rfpt_jax.report.write_figures`)
@@ -139,6 +165,22 @@ class Experiment:
     #: labels of categorical sweep axes in reports: ``{"plant.road": {0.0: "dry", ...}}``
     axis_labels: Mapping[str, Mapping[float, str]] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        controllers = {
+            name: (lambda c=c: c) if isinstance(c, Controller) else c
+            for name, c in self.controllers.items()
+        }
+        object.__setattr__(self, "controllers", controllers)
+        object.__setattr__(self, "error_names", tuple(self.error_names))
+        if self.initial_state is None:
+            object.__setattr__(self, "initial_state", _state_from_params(self))
+
+    def rfpt_key(self, controller: str) -> str | None:
+        """The RFPT parameter group of ``controller`` (``"G2"``), ``None`` without one."""
+        if controller in self.rfpt_keys:
+            return self.rfpt_keys[controller]
+        return self.controllers[controller]().rfpt_key
+
     def case(self, name: str) -> Case:
         for c in self.cases:
             if c.name == name:
@@ -149,18 +191,38 @@ class Experiment:
         return tuple(self.controllers) if case.controllers is None else case.controllers
 
 
+def _state_from_params(exp: Experiment) -> Callable[[Mapping[str, Any]], jax.Array]:
+    """``params["initial_state"]`` in ``plant.state_names`` order (checked once, here)."""
+    names = tuple(exp.plant.state_names)
+    given = exp.params.get("initial_state")
+    if not isinstance(given, Mapping):
+        raise ValueError(
+            f"experiment {exp.name!r}: no initial_state function and no params['initial_state'] "
+            f"table with the states {', '.join(names)}"
+        )
+    missing = [n for n in names if n not in given]
+    extra = [n for n in given if n not in names]
+    if missing or extra:
+        raise ValueError(
+            f"experiment {exp.name!r}: params['initial_state'] must give exactly the states "
+            f"{', '.join(names)}"
+            + (f"; missing {', '.join(missing)}" if missing else "")
+            + (f"; not states: {', '.join(extra)}" if extra else "")
+        )
+
+    def initial_state(params: Mapping[str, Any]) -> jax.Array:
+        s = params["initial_state"]
+        return jnp.stack([jnp.asarray(s[n], dtype=float) for n in names])
+
+    return initial_state
+
+
 @dataclass
 class ControllerRun:
     result: SimResult
     metrics: dict[str, Any]
     compile_s: float
     run_s: float
-
-
-def _as_arrays(tree: Mapping[str, Any]) -> Any:
-    from rfpt_jax.params import as_arrays
-
-    return as_arrays(tree)
 
 
 def simulate_controller(
@@ -172,7 +234,7 @@ def simulate_controller(
     the cases of an experiment, which differ only in parameter values, compile once.
     """
     settings.validate()
-    p = _as_arrays(params)
+    p = as_arrays(params)
     shapes = tuple(np.shape(v) for v in jax.tree.leaves(p))  # a longer ζ schedule recompiles
     cache_key = (id(exp), name, settings, save, jax.tree.structure(p), shapes)
     t0 = time.perf_counter()
@@ -246,7 +308,11 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
     """The per-controller metric block of ``summary.json``.
 
     Metrics cover the cycles of the window before any divergence; a metric over no samples is
-    ``None`` (JSON ``null``), never a misleading zero.
+    ``None`` (JSON ``null``), never a misleading zero, and the RMS of a run that diverged is
+    ``inf`` (``null`` in JSON; see :attr:`rfpt_jax.loop.Metrics.rms`).  ``stability`` is the
+    class a sweep would give the run (:func:`rfpt_jax.stability.classify` with the
+    experiment's ``tolerance``): ``converged``, ``bounded``, ``false_fixed_point``,
+    ``chattering`` or ``diverged``.
     """
     m = result.metrics
     diverged = bool(m.diverged)
@@ -254,7 +320,7 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
     out: dict[str, Any] = {}
     rms, mx = np.asarray(m.rms), np.asarray(m.max_abs)
     for i, en in enumerate(exp.error_names):
-        out[f"rms_{en}"] = float(rms[i]) if count else None
+        out[f"rms_{en}"] = float(rms[i]) if count or diverged else None
         out[f"max_abs_{en}"] = float(mx[i]) if count else None
     out["diverged"] = diverged
     out["diverged_at_s"] = float(m.diverged_at) if diverged else None
@@ -267,6 +333,16 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
     gap = float(m.gap_final)
     out["gap_final"] = gap if math.isfinite(gap) else None
     out["max_abs_u"] = float(m.max_abs_u) if count else None
+    out["stability"] = str(
+        classify(
+            rms[0],
+            diverged,
+            out["solver_failures"] > 0,
+            gap,
+            np.nan if out["chatter_fraction"] is None else out["chatter_fraction"],
+            tolerance=exp.tolerance,
+        )
+    )
     if result.trajectory is not None:
         tr = result.trajectory
         t = np.asarray(tr.t)
@@ -275,8 +351,6 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
         e_p = np.asarray(tr.r_d - tr.r_obs)[sel]
         out["rms_response_error"] = float(np.sqrt(np.mean(e_p**2))) if e_p.size else None
         if settings.save_every == 1:  # episodes need every cycle (see rfpt_jax.chatter)
-            from rfpt_jax.chatter import summarize
-
             alive = t < float(m.diverged_at)
             out["chattering"] = summarize(t[alive], np.asarray(tr.u)[alive], settings.dt_cycle)
         if exp.extra_metrics is not None:
@@ -379,8 +453,6 @@ def _cases_summary(exp: Experiment, runs: Mapping[str, Any]) -> dict[str, Any]:
 
 def case_params(params: Mapping[str, Any], case: Case) -> dict[str, Any]:
     """``params`` with the case's overrides applied (a new tree; ``params`` is not changed)."""
-    from rfpt_jax.params import set_path
-
     out = dict(params)
     for path, value in case.overrides.items():
         out = set_path(out, path, float(value))

@@ -28,18 +28,30 @@ Cases: ``clean`` and ``disturbed`` (sinusoids added to ``x''`` and ``theta''`` w
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
+import optax
 
-from rfpt_jax import neural, rfpt
+from rfpt_jax import neural, plotting, rfpt
 from rfpt_jax.controllers import ControlInfo, Controller, Measurement, plant_state
-from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
+from rfpt_jax.experiments.base import (
+    Case,
+    Claim,
+    Experiment,
+    Settings,
+    case_params,
+    run_loop,
+    simulate_controller,
+)
 from rfpt_jax.experiments.ch9_flc_pendulum import DisturbedCartPendulum
 from rfpt_jax.params import as_arrays
 from rfpt_jax.plants.cart_pendulum import accelerations
@@ -72,13 +84,18 @@ TRUE = {"M": 1.5, "m": 0.5, "L": 0.1, "g": 9.8, "b": 0.1}
 MODEL = {"M": 1.2, "m": 0.8, "L": 0.09, "g": 10.0, "b": 0.0}
 G2 = {"A": 5e-6, "B": 1.0, "K": -1e5}
 
-_NET0 = neural.mlp(jax.random.PRNGKey(0))
+
+@functools.cache
+def _network() -> eqx.nn.MLP:
+    """The network's structure (its weights come from ``params["nn"]``), built on first use:
+    nothing is built when the module is imported."""
+    return neural.mlp(jax.random.PRNGKey(0))
 
 
 def _weights() -> dict:
     if WEIGHTS.exists():
         return json.loads(WEIGHTS.read_text())["weights"]
-    return neural.to_tree(_NET0)
+    return neural.to_tree(_network())
 
 
 PARAMS: dict[str, Any] = {
@@ -120,7 +137,7 @@ def desired(meas: Measurement, params: Mapping[str, Any]) -> jax.Array:
     x = meas.x
     xn, vn = _nominal(meas.t, params)
     e = jnp.stack([-x[2], -x[3], xn - x[0], vn - x[1]])
-    net = neural.from_tree(_NET0, params["nn"])
+    net = neural.from_tree(_network(), params["nn"])
     return neural.apply(net, e, LAMBDA)
 
 
@@ -146,7 +163,7 @@ def nn_controller(transform: rfpt.Transform | None = None, key: str = "G2") -> C
         dG = local_contraction(lambda v: transform.step(v, r_d, f(v), g), r)
         return ControlInfo(u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(r, g)), state
 
-    return Controller(init, update)
+    return Controller(init, update, None if transform is None else key)
 
 
 def initial_state(params):
@@ -196,13 +213,8 @@ LABELS = {"C1": "NN", "C2": "NN + RFPT G2"}
 
 def plot_paths(out: Path, summary: dict, params: Mapping[str, Any], settings: Settings):
     """Figs. 10.3-10.6: cart position against its nominal, and the angle, per case."""
-    import numpy as np
 
-    from rfpt_jax.experiments.base import case_params, simulate_controller
-    from rfpt_jax.report import _pyplot
-
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(CASES), 2, figsize=(12, 3.2 * len(CASES)), squeeze=False)
+    fig, axes = plotting.subplots(len(CASES), 2, figsize=(12, 3.2 * len(CASES)), squeeze=False)
     for row, case in enumerate(CASES):
         p = case_params(params, case)
         for name, color in (("C1", "C0"), ("C2", "C3")):
@@ -222,7 +234,7 @@ def plot_paths(out: Path, summary: dict, params: Mapping[str, Any], settings: Se
     fig.suptitle("ch10-nn-pendulum: cart position (dashed: nominal) and pendulum angle")
     fig.tight_layout()
     fig.savefig(Path(out) / "ch10-nn-pendulum_paths.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 EXPERIMENT = Experiment(
@@ -238,7 +250,6 @@ EXPERIMENT = Experiment(
     error_names=("x", "theta"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C2": "G2"},
     cases=CASES,
     figures=("tracking", "response", "control"),
     extend=plot_paths,
@@ -262,8 +273,6 @@ if __name__ == "__main__":
 def loop_loss(horizon: float = 6.0, case: str = "disturbed", controller: str = "C1"):
     """``weights -> RMS of (e_x, e_theta/0.1)`` over a closed-loop run of ``horizon`` s: the
     tracking metric of :func:`rfpt_jax.loop.simulate`, differentiable in the network weights."""
-    from rfpt_jax.experiments.base import case_params, run_loop
-
     s = EXPERIMENT.settings
     base = as_arrays(case_params(EXPERIMENT.params, EXPERIMENT.case(case)))
     ctrl = EXPERIMENT.controllers[controller]()
@@ -287,7 +296,6 @@ def loop_loss(horizon: float = 6.0, case: str = "disturbed", controller: str = "
 
 def train_through_loop(steps: int = 10, lr: float = 2e-3, horizon: float = 6.0):
     """Adam on the weights against :func:`loop_loss`, from the teacher-fitted network."""
-    import optax
 
     loss, w0 = loop_loss(horizon)
     opt = optax.adam(lr)

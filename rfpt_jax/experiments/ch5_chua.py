@@ -113,7 +113,6 @@ EXPERIMENT = Experiment(
     error_names=("e_vC2", "e_vC1", "e_iL"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C2": "G2"},
     cases=CASES,
     figures=("tracking", "response", "scatter", "control"),
 )

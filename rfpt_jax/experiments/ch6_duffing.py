@@ -130,5 +130,4 @@ EXPERIMENT = Experiment(
     error_names=("e1", "e2"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C4": "G3", "C5": "G1", "C6": "G2"},
 )

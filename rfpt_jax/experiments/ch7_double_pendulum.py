@@ -38,8 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfpt_jax import controllers as ctl
-from rfpt_jax import kinematic, rfpt, tuning
-from rfpt_jax.experiments.base import Claim, Experiment, Settings
+from rfpt_jax import kinematic, plotting, rfpt, tuning
+from rfpt_jax.experiments.base import Claim, Experiment, Settings, simulate_controller
 from rfpt_jax.plants.double_pendulum_cart import MODEL_PARAMS, TRUE_PARAMS, DoublePendulumCart
 
 PLANT = DoublePendulumCart()
@@ -181,16 +181,10 @@ CLAIMS = (
 def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], settings: Settings):
     """Fig. 7.3 (phase plots of the three controllers), Fig. 7.4 (C3's tracking error) and
     Figs. 7.5-7.7 (C3's weights in three 10-s excerpts)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from rfpt_jax.experiments.base import simulate_controller
 
     runs = {c: simulate_controller(EXPERIMENT, c, params, settings) for c in CONTROLLERS}
     out = Path(out_dir)
-    fig, axes = plt.subplots(3, 1, figsize=(7, 10), sharex=True)
+    fig, axes = plotting.subplots(3, 1, figsize=(7, 10), sharex=True)
     for ax, (c, run) in zip(axes, runs.items(), strict=True):
         tr = run.result.trajectory
         xn, xdn, _ = jax.vmap(nominal)(tr.t)
@@ -202,8 +196,8 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     axes[-1].set_xlabel("xc [m]")
     fig.tight_layout()
     fig.savefig(out / "ch7-double-pendulum_phase.png", dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(9, 4))
+    plotting.close(fig)
+    fig, ax = plotting.subplots(figsize=(9, 4))
     for c, run in runs.items():
         tr = run.result.trajectory
         xn = jax.vmap(nominal)(tr.t)[0]
@@ -215,10 +209,10 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "ch7-double-pendulum_errors.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     a = np.asarray(runs["C3"].result.trajectory.aux)
     t = np.asarray(runs["C3"].result.trajectory.t)
-    fig, axes = plt.subplots(4, 1, figsize=(9, 11))
+    fig, axes = plotting.subplots(4, 1, figsize=(9, 11))
     for ax, (t0, t1) in zip(axes[:3], ((0, 10), (10, 20), (20, 30)), strict=True):
         sel = (t >= t0) & (t < t1)
         for i in range(N_A):
@@ -231,7 +225,7 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     axes[3].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(out / "ch7-double-pendulum_weights.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     summary["C3_zeta"] = {"min": float(a[:, N_A].min()), "max": float(a[:, N_A].max())}
 
 
@@ -247,7 +241,6 @@ EXPERIMENT = Experiment(
     error_names=("e", "e_d"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C2": "G2", "C3": "G2tuned"},
     extra_metrics=band_share,
     extend=extend,
 )

@@ -28,8 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfpt_jax import controllers as ctl
-from rfpt_jax import kinematic, rfpt, tuning, vs
-from rfpt_jax.experiments.base import Claim, Experiment, Settings
+from rfpt_jax import kinematic, plotting, rfpt, tuning, vs
+from rfpt_jax.experiments.base import Claim, Experiment, Settings, simulate_controller
 from rfpt_jax.params import as_arrays
 from rfpt_jax.plants.vdp6 import MODEL_PARAMS, NOMINAL_PARAMS, TRUE_PARAMS, VanDerPol6, nominal
 
@@ -148,18 +148,12 @@ def _torques(result, params):
 def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], settings: Settings):
     """Figs. 8.1-8.4: phase plots, torques with the chattering episodes, tracking errors, and
     (C2) the weights, ``zeta``, the detector buffer and the shift of ``log10 A_i``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from rfpt_jax.experiments.base import simulate_controller
 
     runs = {c: simulate_controller(EXPERIMENT, c, params, settings) for c in CONTROLLERS}
     p = as_arrays(params)
     out = Path(out_dir)
     # Fig. 8.1: phase plots
-    fig, axes = plt.subplots(2, 1, figsize=(7, 8), sharex=True)
+    fig, axes = plotting.subplots(2, 1, figsize=(7, 8), sharex=True)
     for ax, (c, run) in zip(axes, runs.items(), strict=True):
         tr = run.result.trajectory
         xn, xdn, _ = jax.vmap(lambda t: nominal(t, p["nominal"]))(tr.t)
@@ -171,9 +165,9 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     axes[-1].set_xlabel("x")
     fig.tight_layout()
     fig.savefig(out / "ch8-vdp_phase.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     # Fig. 8.2/8.3: torques, with the chattering episodes shaded
-    fig, axes = plt.subplots(3, 1, figsize=(9, 10))
+    fig, axes = plotting.subplots(3, 1, figsize=(9, 10))
     episodes = summary["controllers"]["C2"].get("chattering", {}).get("list", [])
     for ax, c, zoom in ((axes[0], "C1", None), (axes[1], "C2", None), (axes[2], "C2", "zoom")):
         tr = runs[c].result.trajectory
@@ -195,9 +189,9 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(out / "ch8-vdp_torques.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     # Fig. 8.4: tracking errors
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axes = plotting.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, (c, run) in zip(axes, runs.items(), strict=True):
         tr = run.result.trajectory
         e = jax.vmap(lambda t, x: error_fn(t, x, p))(tr.t, tr.states)
@@ -209,11 +203,11 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(out / "ch8-vdp_errors.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     # tuning diagnostics of C2: weights, zeta, buffer, log10 A shift
     a = np.asarray(runs["C2"].result.trajectory.aux)
     t = np.asarray(runs["C2"].result.trajectory.t)
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, axes = plotting.subplots(3, 1, figsize=(9, 8), sharex=True)
     for i in range(N_A):
         axes[0].plot(t, a[:, i], lw=0.8, label=f"w_{i}")
     axes[0].set_ylabel("weights")
@@ -227,7 +221,7 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     axes[2].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(out / "ch8-vdp_tuning.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
     summary["C2_final"] = {
         "weights": a[-1, :N_A].tolist(),
         "zeta": float(a[-1, N_A]),
@@ -247,6 +241,5 @@ EXPERIMENT = Experiment(
     error_names=("e", "e_d"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C2": "G1"},
     extend=extend,
 )

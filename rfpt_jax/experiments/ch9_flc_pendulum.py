@@ -38,9 +38,16 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from rfpt_jax import fuzzy, rfpt
+from rfpt_jax import fuzzy, plotting, rfpt
 from rfpt_jax.controllers import ControlInfo, Controller, Measurement, plant_state
-from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
+from rfpt_jax.experiments.base import (
+    Case,
+    Claim,
+    Experiment,
+    Settings,
+    case_params,
+    simulate_controller,
+)
 from rfpt_jax.plants.cart_pendulum import MODEL_PARAMS, TRUE_PARAMS, CartPendulum
 from rfpt_jax.rfpt import local_contraction
 
@@ -123,7 +130,7 @@ def flc_controller(force_fn=flc_force, transform: rfpt.Transform | None = None, 
         dG = local_contraction(lambda v: transform.step(v, u_appr, h_of(v), g), u)
         return ControlInfo(u=u, r_d=r_d, r=r_d, dG=dG, gap=transform.gap(u, g)), state
 
-    return Controller(init, update)
+    return Controller(init, update, None if transform is None else key)
 
 
 def initial_state(params: Mapping[str, Any]):
@@ -227,11 +234,8 @@ SETTINGS = Settings(dt_cycle=1e-3, horizon=100.0, window_start=0.0, substeps=2, 
 
 def plot_angles(out: Path, summary: dict, params: Mapping[str, Any], settings: Settings):
     """Figs. 9.7-9.12: theta and xc over time, C1 and C2 per case (re-simulated, cached)."""
-    from rfpt_jax.experiments.base import case_params, simulate_controller
-    from rfpt_jax.report import _pyplot
 
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(CASES), 2, figsize=(12, 3.0 * len(CASES)), squeeze=False)
+    fig, axes = plotting.subplots(len(CASES), 2, figsize=(12, 3.0 * len(CASES)), squeeze=False)
     for row, case in enumerate(CASES):
         p = case_params(params, case)
         for name, color in (("C1", "C0"), ("C2", "C3"), ("C3", "C2")):
@@ -255,7 +259,7 @@ def plot_angles(out: Path, summary: dict, params: Mapping[str, Any], settings: S
     fig.suptitle("ch9-flc-pendulum: pendulum angle and cart position (grey: 1 deg band)")
     fig.tight_layout()
     fig.savefig(Path(out) / "ch9-flc-pendulum_angle.png", dpi=110)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 LABELS = {"C1": "FLC", "C2": "FLC + RFPT G1 (printed K=-1e5)", "C3": "FLC + RFPT G1 (K=+1e5)"}
@@ -277,7 +281,6 @@ EXPERIMENT = Experiment(
     error_names=("theta", "xc"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C2": "G1", "C3": "G1s"},
     cases=CASES,
     figures=("tracking", "response", "control"),
     extra_metrics=flc_metrics,

@@ -17,16 +17,13 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from rfpt_jax.controllers import ControlInfo, Controller  # noqa: E402
-from rfpt_jax.experiments.base import Experiment, Settings  # noqa: E402
-from rfpt_jax.loop import FixedStep, simulate  # noqa: E402
-from rfpt_jax.plants import chua, duffing, fhn  # noqa: E402
+from rfpt_jax import plotting
+from rfpt_jax.controllers import ControlInfo, Controller
+from rfpt_jax.experiments.base import Experiment, Settings
+from rfpt_jax.loop import FixedStep, simulate
+from rfpt_jax.plants import chua, duffing, fhn
 
 
 def no_control(n_inputs: int) -> Controller:
@@ -60,7 +57,7 @@ def free_run(plant, params, x0, dt, horizon, substeps=2):
 
 def fhn_figure(path: Path, horizon: float = 50.0) -> None:
     plant = fhn.FitzHughNagumo()
-    fig, ax = plt.subplots(2, 3, figsize=(15, 8.5))
+    fig, ax = plotting.subplots(2, 3, figsize=(15, 8.5))
     for row, init in enumerate((fhn.INITIAL_STATE, fhn.INITIAL_STATE_NOISE)):
         x0 = [init[k] for k in plant.state_names]
         t, x, p = free_run(plant, fhn.TRUE_PARAMS, x0, 2e-3, horizon)
@@ -85,7 +82,7 @@ def fhn_figure(path: Path, horizon: float = 50.0) -> None:
     fig.suptitle("FitzHugh-Nagumo neurons (3.2) without control: Figs. 3.1-3.3", fontsize=12)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def chua_figure(path: Path, horizon: float = 100.0) -> None:
@@ -95,7 +92,7 @@ def chua_figure(path: Path, horizon: float = 100.0) -> None:
     f = np.asarray(
         jax.vmap(lambda xx: plant.vector_field(0.0, xx, jnp.zeros(1), p))(jnp.asarray(x))
     )
-    fig = plt.figure(figsize=(15, 4.8))
+    fig = plotting.figure(figsize=(15, 4.8))
     a = fig.add_subplot(1, 3, 1, projection="3d")
     a.plot(x[:, 1], x[:, 2], x[:, 0], lw=0.4)
     a.set(xlabel="vC1", ylabel="vC2", zlabel="iL", title="master attractor (Fig. 3.5)")
@@ -112,14 +109,14 @@ def chua_figure(path: Path, horizon: float = 100.0) -> None:
     fig.suptitle("Matsumoto-Chua circuits (3.3)-(3.5) without control", fontsize=12)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def duffing_figure(path: Path, horizon: float = 50.0) -> None:
     plant = duffing.Duffing()
     x0 = [duffing.INITIAL_STATE[k] for k in plant.state_names]
     t, x, _ = free_run(plant, duffing.TRUE_PARAMS, x0, 1e-3, horizon)
-    fig, ax = plt.subplots(2, 2, figsize=(13, 8))
+    fig, ax = plotting.subplots(2, 2, figsize=(13, 8))
     ax[0, 0].plot(x[:, 0], x[:, 1], lw=0.4)
     ax[0, 0].set(xlabel="x1", ylabel="x2", title="master motion (Fig. 3.8, upper)")
     ax[1, 0].plot(x[:, 2], x[:, 3], lw=0.4, color="C1")
@@ -133,7 +130,7 @@ def duffing_figure(path: Path, horizon: float = 50.0) -> None:
     fig.suptitle("Duffing systems (3.6)-(3.7) without control", fontsize=12)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def write_gallery(

@@ -1,11 +1,11 @@
-"""Experiment ``ch12-abs``: anti-lock braking with the thesis's rule (ch. 12).
+"""The system of ``ch12-abs`` (anti-lock braking, ch. 12): plant, parameters, controllers, cases.
 
 Plant (12.1) with the Burckhardt tire (3.27) and Table 3.1 (:mod:`rfpt_jax.plants.abs_brake`); the
 true and the approximate parameters of ch. 12.3 (``J = 500 kg m^2`` as printed, ``m^ = 2000 kg``,
 ``Bv^ = 1``, ``Bw^ = 0.1``, ``tau^ = 1.5 ms``, ``g^ = 10``); the rule's ``Dv_max = 3 g``, ``Dw_max =
 100 rad/s^3``, ``Lambda = 500/s``.  The car starts free rolling at 52 m/s.
 
-Controllers (:mod:`rfpt_jax.braking`):
+Controllers (:mod:`rfpt_jax.experiments.ch12_abs.rule`):
 
 ============ ==============================================================================
 rule         (12.2)-(12.5), the thesis's rule, with the start-up brake application
@@ -18,8 +18,8 @@ ideal-slip   oracle holding the slip at the true road's peak: the physical limit
 
 Cases (:data:`CASES`): Ex1 (dry 0-5 s, wet 5-7 s, snowy 7-9 s, wet 9-11 s, dry from 11 s) and
 Ex2 (dry) of ch. 12.3, each controller, with ``J = 500`` and with a realistic ``J = 1 kg m^2``
-(``-realistic-J``).  ``python -m rfpt_jax.braking_runs run`` runs them all and writes the
-``summary.json`` with the ``cases`` block, the figures and the trajectories.  The generic
+(``-realistic-J``).  ``python -m rfpt_jax.experiments.ch12_abs.runs run`` runs them all and
+writes the ``summary.json`` with the ``cases`` block, the figures and the trajectories.  The generic
 ``rfpt run ch12-abs`` runs the four controllers on the default parameters (Ex2, ``J = 500``)
 and, through the ``extend`` hook, all the cases too.
 
@@ -33,13 +33,12 @@ The tracking errors of the generic metrics are ``1 - mu/mu*`` (the friction left
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import jax.numpy as jnp
 
-from rfpt_jax import braking
-from rfpt_jax.experiments.base import Claim, Experiment, Settings
+from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
+from rfpt_jax.experiments.ch12_abs import rule
 from rfpt_jax.plants.abs_brake import (
     MODEL_PARAMS,
     TRUE_PARAMS,
@@ -68,10 +67,10 @@ PARAMS: dict[str, Any] = {
 SETTINGS = Settings(dt_cycle=1e-3, horizon=30.0, window_start=0.0, substeps=4)
 
 CONTROLLERS = {
-    "rule": braking.thesis_rule,
-    "rfpt": braking.rfpt_rule,
-    "locked": braking.locked_wheel,
-    "ideal-slip": braking.ideal_slip,
+    "rule": rule.thesis_rule,
+    "rfpt": rule.rfpt_rule,
+    "locked": rule.locked_wheel,
+    "ideal-slip": rule.ideal_slip,
 }
 
 LABELS = {
@@ -96,51 +95,48 @@ def error_fn(t, x, params):
     return jnp.where(x[1] > p["v_stop"], e, jnp.zeros_like(e))
 
 
-@dataclass(frozen=True)
-class AbsCase:
-    """One run of the chapter: a controller under parameter overrides (dotted paths)."""
-
-    name: str
-    controller: str
-    label: str
-    overrides: Mapping[str, float] = field(default_factory=dict)
+def _case(
+    name: str, controller: str, label: str, overrides: Mapping[str, float] | None = None
+) -> Case:
+    """One run of the chapter: a :class:`~rfpt_jax.experiments.base.Case` with one controller."""
+    return Case(name, label, dict(overrides or {}), (controller,))
 
 
 EX1 = {"plant.schedule.on": 1.0}
 REAL_J = {"plant.J": REALISTIC_J, "model.J": REALISTIC_J}
 
-CASES: tuple[AbsCase, ...] = (
-    AbsCase("ex1", "rule", "Ex1 (dry-wet-snowy-wet-dry), rule, J = 500", EX1),
-    AbsCase("ex1-rfpt", "rfpt", "Ex1, rule + RFPT, J = 500", EX1),
-    AbsCase("ex1-locked", "locked", "Ex1, locked wheel, J = 500", EX1),
-    AbsCase("ex1-ideal-slip", "ideal-slip", "Ex1, ideal slip, J = 500", EX1),
-    AbsCase("ex2", "rule", "Ex2 (dry), rule, J = 500"),
-    AbsCase("ex2-rfpt", "rfpt", "Ex2, rule + RFPT, J = 500"),
-    AbsCase("ex2-locked", "locked", "Ex2, locked wheel, J = 500"),
-    AbsCase("ex2-ideal-slip", "ideal-slip", "Ex2, ideal slip, J = 500"),
-    AbsCase(
+CASES: tuple[Case, ...] = (
+    _case("ex1", "rule", "Ex1 (dry-wet-snowy-wet-dry), rule, J = 500", EX1),
+    _case("ex1-rfpt", "rfpt", "Ex1, rule + RFPT, J = 500", EX1),
+    _case("ex1-locked", "locked", "Ex1, locked wheel, J = 500", EX1),
+    _case("ex1-ideal-slip", "ideal-slip", "Ex1, ideal slip, J = 500", EX1),
+    _case("ex2", "rule", "Ex2 (dry), rule, J = 500"),
+    _case("ex2-rfpt", "rfpt", "Ex2, rule + RFPT, J = 500"),
+    _case("ex2-locked", "locked", "Ex2, locked wheel, J = 500"),
+    _case("ex2-ideal-slip", "ideal-slip", "Ex2, ideal slip, J = 500"),
+    _case(
         "ex2-literal-start",
         "rule",
         "Ex2, rule without the start-up application, J = 500",
         {"abs.apply_on_start": 0.0},
     ),
-    AbsCase("ex1-realistic-J", "rule", "Ex1, rule, J = 1", {**EX1, **REAL_J}),
-    AbsCase("ex1-realistic-J-rfpt", "rfpt", "Ex1, rule + RFPT, J = 1", {**EX1, **REAL_J}),
-    AbsCase("ex2-realistic-J", "rule", "Ex2, rule, J = 1", REAL_J),
-    AbsCase("ex2-realistic-J-rfpt", "rfpt", "Ex2, rule + RFPT, J = 1", REAL_J),
-    AbsCase(
+    _case("ex1-realistic-J", "rule", "Ex1, rule, J = 1", {**EX1, **REAL_J}),
+    _case("ex1-realistic-J-rfpt", "rfpt", "Ex1, rule + RFPT, J = 1", {**EX1, **REAL_J}),
+    _case("ex2-realistic-J", "rule", "Ex2, rule, J = 1", REAL_J),
+    _case("ex2-realistic-J-rfpt", "rfpt", "Ex2, rule + RFPT, J = 1", REAL_J),
+    _case(
         "ex2-realistic-J-locked",
         "locked",
         "Ex2, locked wheel (Tb = 4 kN m), J = 1",
         {**REAL_J, "brake.P_full": REALISTIC_P_FULL},
     ),
-    AbsCase("ex2-realistic-J-ideal-slip", "ideal-slip", "Ex2, ideal slip, J = 1", REAL_J),
+    _case("ex2-realistic-J-ideal-slip", "ideal-slip", "Ex2, ideal slip, J = 1", REAL_J),
 )
 #: the cases the issue's summary schema requires
 REQUIRED_CASES = ("ex1", "ex2", "ex2-locked", "ex2-ideal-slip", "ex2-rfpt", "ex2-realistic-J")
 
 
-def case(name: str) -> AbsCase:
+def case(name: str) -> Case:
     for c in CASES:
         if c.name == name:
             return c
@@ -148,38 +144,16 @@ def case(name: str) -> AbsCase:
 
 
 #: The chapter's claims need the cases' stops; they are evaluated by
-#: :func:`rfpt_jax.braking_runs.claims` (and added to ``rfpt run``'s summary by :func:`extend`).
+#: :func:`rfpt_jax.experiments.ch12_abs.runs.claims` (and added to ``rfpt run``'s summary by
+#: :func:`rfpt_jax.experiments.ch12_abs.extend`).
 CLAIMS: tuple[Claim, ...] = ()
-
-
-def extend(out_dir, summary: dict[str, Any], params: Mapping[str, Any], settings: Settings):
-    """``rfpt run`` hook: run every case of :data:`CASES` on the run's parameters and
-    settings, add ``cases``, their claims, the closing ``note`` and the Table 3.1 checks to
-    ``summary`` and write the ch. 12 figures and ``ch12-abs_cases.npz`` into ``out_dir``."""
-    from pathlib import Path
-
-    import numpy as np
-
-    from rfpt_jax import braking_figures, braking_runs
-
-    runs = braking_runs.run_all(None, settings, base=params)
-    chapter = braking_runs.summary(runs, settings, params)
-    summary["cases"] = chapter["cases"]
-    summary["claims"] = list(summary.get("claims", [])) + chapter["claims"]
-    summary["note"] = chapter["note"]
-    summary["mu_checks"] = chapter["mu_checks"]
-    summary["case_timing_s"] = chapter["timing_s"]
-    braking_figures.write_all(Path(out_dir), runs, chapter)
-    arrays = {f"{n}/{k}": v for n, r in runs.items() for k, v in r.series.items()}
-    np.savez_compressed(Path(out_dir) / "ch12-abs_cases.npz", **arrays)
-    return summary
 
 
 def final_metrics(final_state, params: Mapping[str, Any]) -> dict[str, Any]:
     """What a sweep stores per point: the stop read off the (frozen) final state and the
     physical limit of the same road schedule from the same speed."""
-    stop = braking.stop_of_run(final_state, params, 0.0)
-    lim = braking.limit_stop(params, params["initial_state"]["v"])
+    stop = rule.stop_of_run(final_state, params, 0.0)
+    lim = rule.limit_stop(params, params["initial_state"]["v"])
     dist = jnp.where(stop["stopped"], stop["stop_distance_m"], jnp.nan)
     return {
         "stop_distance_m": dist,
@@ -189,7 +163,8 @@ def final_metrics(final_state, params: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-EXPERIMENT = Experiment(
+#: the experiment without its chapter analysis (what :mod:`.runs` simulates the cases with)
+BASE = Experiment(
     name="ch12-abs",
     description="Anti-lock braking: the thesis's rule, RFPT extension, locked and ideal-slip "
     "baselines on the Burckhardt tire (ch. 12)",
@@ -202,11 +177,9 @@ EXPERIMENT = Experiment(
     error_names=("mu_deficit", "slip_error"),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"rfpt": "G2"},
     # the loop's r_obs is the instantaneous jerk at the cycle's end, not the cycle's realized
     # jerk of Fig. 12.10 (ch12-abs_jerk.png): no generic response figure
     figures=("tracking",),
-    extend=extend,
     final_metrics=final_metrics,
     final_metric_names=("stop_distance_m", "stop_time_s", "limit_distance_m", "ratio_to_limit"),
     sweep_heatmaps=("ratio_to_limit", "stop_distance_m"),

@@ -2,7 +2,9 @@
 
 Everything here is a pure JAX function of the parameter dict of :mod:`rfpt_jax.plants.traffic`, so
 the whole stationary map can be recomputed for the approximate model inside a controller, vmapped
-and differentiated.  The entry points are ``jax.jit``-ed (one compile per process).
+and differentiated.  The entry points are ``jax.jit``-ed (one compile per process).  The fit's
+evaluation and inversion (what the controller's inverse model uses) live with the plant,
+:mod:`rfpt_jax.plants.traffic`.
 
 * :func:`stationary_point` / :func:`stationary_grid`: the stationary states of (11.1)-(11.7)
   by Newton's method with the exact Jacobian from ``jax.jacfwd`` (the thesis used a GRG
@@ -31,8 +33,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
+from rfpt_jax.plants.traffic import (  # the fit's evaluation and inverse, used with the map
+    Q0_SCALE as Q0_SCALE,
+)
 from rfpt_jax.plants.traffic import (
     R2_MAX,
+    _basis,
     emission_factor,
     rho5,
     rho5_as_printed,
@@ -40,15 +46,21 @@ from rfpt_jax.plants.traffic import (
     speed_law,
     speed_law_slope,
 )
+from rfpt_jax.plants.traffic import (
+    R2_SCALE as R2_SCALE,
+)
+from rfpt_jax.plants.traffic import (
+    eval_fit as eval_fit,
+)
+from rfpt_jax.plants.traffic import (
+    invert_emission as invert_emission,
+)
 
 Params = Mapping[str, Any]
 
 #: ch. 11.1.1: q0 in {50, 100, ..., 800} veh/h, r2 from 0 to 522 in 18 veh/h steps.
 Q0_GRID = np.arange(50.0, 801.0, 50.0)
 R2_GRID = np.arange(0.0, R2_MAX + 1.0, 18.0)
-#: scales of the fit variables ``w = q0/Q0_SCALE`` and ``s = r2/R2_SCALE``
-Q0_SCALE = 800.0
-R2_SCALE = R2_MAX
 #: a Newton result with ``max |x'|`` below this (veh/(km h) and km/h^2; the terms of the
 #: equations are ~1e3-1e4) counts as converged
 RESIDUAL_TOL = 1e-6
@@ -352,11 +364,6 @@ def stationary_grid(
 # --------------------------------------------------------------------------- fits
 
 
-def _basis(z: ArrayLike, degree: int = 3) -> Array:
-    z = jnp.asarray(z, dtype=float)
-    return jnp.stack([z**k for k in range(degree + 1)], axis=-1)
-
-
 class Fit(NamedTuple):
     """Two-stage cubic fit (ch. 11.1.1) of ``n`` variables.
 
@@ -382,13 +389,6 @@ def fit_two_stage(q0s: ArrayLike, r2s: ArrayLike, values: Float[Array, "nq nr n"
     return Fit(per_q0, coef)
 
 
-def eval_fit(coef: Float[Array, "4 4 ..."], q0: ArrayLike, r2: ArrayLike) -> Array:
-    """``sum_jk coef[j, k] (q0/800)^j (r2/522)^k``: shape ``broadcast(q0, r2) + coef.shape[2:]``."""
-    q0, r2 = jnp.broadcast_arrays(jnp.asarray(q0, dtype=float), jnp.asarray(r2, dtype=float))
-    ws = _basis(q0 / Q0_SCALE)[..., :, None] * _basis(r2 / R2_SCALE)[..., None, :]
-    return jnp.tensordot(ws, coef, axes=([-2, -1], [0, 1]))
-
-
 def eval_per_q0(per_q0: Float[Array, "nq 4 n"], r2: ArrayLike) -> Array:
     """The first-stage cubics at ``r2`` for every grid ``q0``: shape ``(nq, len(r2), n)``."""
     s = _basis(jnp.asarray(r2, dtype=float) / R2_SCALE)
@@ -406,39 +406,3 @@ def emission_fit(p: Params, q0s: ArrayLike = Q0_GRID, r2s: ArrayLike = R2_GRID) 
     """
     m = stationary_grid(p, q0s, r2s, spectrum=False)
     return fit_two_stage(q0s, r2s, m.E_f[..., None]).coef[..., 0]
-
-
-@functools.partial(jax.jit, static_argnames="iters")
-def invert_emission(
-    coef: Float[Array, "4 4"],
-    q0: ArrayLike,
-    E_target: ArrayLike,
-    r2_max: ArrayLike = R2_MAX,
-    iters: int = 60,
-) -> Array:
-    """``r2 = E_f^{-1}(q0, E_target)`` on the fit, clipped to ``[0, r2_max]`` (ch. 11.2).
-
-    The fitted ``E_f`` increases with ``r2`` (checked on the grid), so the root is bracketed by
-    bisection on ``[0, r2_max]``; a target below ``E_f(q0, 0)`` gives 0, above
-    ``E_f(q0, r2_max)`` gives ``r2_max``.  A final Newton step with the bisection result held
-    constant gives the exact derivatives ``dr2/dE = 1/E_f'`` for reverse and forward mode.
-    """
-    q0 = jnp.asarray(q0, dtype=float)
-    E_target = jnp.asarray(E_target, dtype=float)
-
-    def E(r):
-        return eval_fit(coef, q0, r)
-
-    def body(_, lohi):
-        lo, hi = lohi
-        mid = 0.5 * (lo + hi)
-        below = E(mid) < E_target
-        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
-
-    zero = jnp.zeros_like(E_target)
-    lo, hi = jax.lax.fori_loop(0, iters, body, (zero, zero + r2_max))
-    rb = jax.lax.stop_gradient(0.5 * (lo + hi))
-    slope = jax.grad(lambda r: E(r))(rb)
-    r = rb - (E(rb) - E_target) / slope
-    r = jnp.where(E(0.0) >= E_target, 0.0, jnp.where(E(r2_max) <= E_target, r2_max, r))
-    return jnp.clip(r, 0.0, r2_max)

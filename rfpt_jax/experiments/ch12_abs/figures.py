@@ -19,7 +19,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
+from matplotlib.patches import Patch
+
+from rfpt_jax import plotting
+from rfpt_jax.plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
 
 ROAD_COLORS = {0: "white", 1: "#dbe9f6", 2: "#d9d9d9"}
 ROAD_LABELS = {0: "dry", 1: "wet", 2: "snowy"}
@@ -29,15 +34,6 @@ CTRL_STYLE = {
     "locked": ("C3", "--"),
     "ideal-slip": ("k", ":"),
 }
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _shade_roads(ax, t: np.ndarray, road: np.ndarray) -> None:
@@ -64,7 +60,6 @@ def plot_example(
 ) -> Path:
     """Five rows for the rule's case ``prefix`` (e.g. ``ex2``), with the other controllers of
     the same example in the distance row."""
-    plt = _pyplot()
     main = runs[prefix].series
     m = summ["cases"][prefix]
     others = {
@@ -77,7 +72,7 @@ def plot_example(
     t_end = max(_end(main, s) for s in stops + [m["limit_time_s"]])
     t = main["t"]
     shade = t <= t_end
-    fig, ax = plt.subplots(5, 1, figsize=(10, 13.5), sharex=True)
+    fig, ax = plotting.subplots(5, 1, figsize=(10, 13.5), sharex=True)
     for a in ax:
         _shade_roads(a, t[shade], main["road"][shade])
         a.grid(True, alpha=0.3)
@@ -88,7 +83,6 @@ def plot_example(
     ax[0].plot(t[sel], main["wheel_speed"][sel], label="r omega (wheel)")
     ax[0].set_ylabel("speed [m/s]")
     ax[0].set_title("speeds (Figs. 12.2 / 12.6)", fontsize=9, loc="left")
-    from matplotlib.patches import Patch
 
     handles, _ = ax[0].get_legend_handles_labels()
     handles += [
@@ -135,7 +129,7 @@ def plot_example(
     )
 
     for name, r in others.items():
-        ctrl = r.case.controller
+        ctrl = r.case.controllers[0]
         color, ls = CTRL_STYLE[ctrl]
         s = r.series
         k = s["t"] <= t_end
@@ -172,23 +166,22 @@ def plot_example(
     )
     fig.tight_layout(rect=(0, 0, 1, 0.98))
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 
 def plot_jerk(path: Path, runs: Mapping[str, Any], names=("ex2", "ex2-rfpt")) -> Path:
     """Fig. 12.10: desired vs realized ``omega''`` and ``theta'_est`` (symlog axes), and the
     first second (the start-up 'brake more' phase) on a linear axis."""
-    plt = _pyplot()
     present = [n for n in names if n in runs]
     n_rows = len(present) + 2
-    fig, ax = plt.subplots(n_rows, 1, figsize=(10, 3.1 * n_rows))
+    fig, ax = plotting.subplots(n_rows, 1, figsize=(10, 3.1 * n_rows))
     for a, name in zip(ax, present, strict=False):
         s = runs[name].series
         k = s["v"] > runs[name].params["plant"]["v_stop"]
         t = s["t"][k]
         a.plot(t, s["jerk_desired"][k], color="C0", lw=0.8, label="desired omega''_d")
-        if runs[name].case.controller == "rfpt":
+        if runs[name].case.controllers[0] == "rfpt":
             a.plot(t, s["jerk_commanded"][k], color="C2", lw=0.6, label="RFPT-deformed r")
         a.plot(t, s["jerk_realized"][k], color="C3", lw=0.6, alpha=0.8, label="realized omega''")
         a.set_yscale("symlog", linthresh=100.0)
@@ -233,17 +226,16 @@ def plot_jerk(path: Path, runs: Mapping[str, Any], names=("ex2", "ex2-rfpt")) ->
     fig.suptitle("ch12-abs Ex2 (dry): desired vs realized wheel jerk (Fig. 12.10)", fontsize=11)
     fig.tight_layout(rect=(0, 0, 1, 0.98))
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 
 def plot_ratios(path: Path, summ: Mapping[str, Any]) -> Path:
     """Horizontal bars: stopping distance over the physical limit, every case."""
-    plt = _pyplot()
     cases = summ["cases"]
     names = list(cases)
     vals = [cases[n]["ratio_to_limit"] for n in names]
-    fig, ax = plt.subplots(figsize=(9, 0.38 * len(names) + 1.4))
+    fig, ax = plotting.subplots(figsize=(9, 0.38 * len(names) + 1.4))
     y = np.arange(len(names))[::-1]
     colors = [CTRL_STYLE[cases[n]["controller"]][0] for n in names]
     ax.barh(y, [v if v is not None else 0.0 for v in vals], color=colors, alpha=0.8)
@@ -259,19 +251,14 @@ def plot_ratios(path: Path, summ: Mapping[str, Any]) -> Path:
     ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 
 def plot_mu(path: Path) -> Path:
     """Table 3.1 curves at 0 and 52 m/s and their peaks."""
-    import jax.numpy as jnp
-
-    from rfpt_jax.plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
-
-    plt = _pyplot()
     lam = jnp.linspace(0.0, 1.0, 401)
-    fig, ax = plt.subplots(figsize=(8, 4.8))
+    fig, ax = plotting.subplots(figsize=(8, 4.8))
     for k, name in enumerate(ROADS):
         B = road_coefficients(ROAD_INDEX[name])
         for v, ls in ((0.0, "-"), (52.0, "--")):
@@ -294,7 +281,7 @@ def plot_mu(path: Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
     return Path(path)
 
 

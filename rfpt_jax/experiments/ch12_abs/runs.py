@@ -1,11 +1,11 @@
 """Runs of ch. 12 (anti-lock braking): every case, its stop against the physical limit, the
 claims and the figures.
 
-    python -m rfpt_jax.braking_runs run [--out runs/ch12-abs] [--cases ex1,ex2,...]
+    python -m rfpt_jax.experiments.ch12_abs.runs run [--out runs/ch12-abs] [--cases ex1,ex2,...]
 
 ``run`` writes ``summary.json`` (``cases.<name>.stop_distance_m / stop_time_s /
 ratio_to_limit`` and more, the claims, the closing ``note``, the Table 3.1 checks), the
-figures of :mod:`rfpt_jax.braking_figures` and ``trajectories.npz``; ``rfpt run ch12-abs``
+figures of :mod:`.figures` and ``trajectories.npz``; ``rfpt run ch12-abs``
 does the same through the experiment's ``extend`` hook.  The initial-speed x road sweep is the
 generic ``rfpt sweep sweeps/ch12-abs-v0-road.toml``: the experiment's ``final_metrics`` read
 each point's stop from its final state (the state freezes at the stop,
@@ -17,15 +17,30 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from rfpt_jax.experiments.base import Case, Settings, case_params, simulate_controller
+from rfpt_jax.experiments.ch12_abs import figures, rule
+from rfpt_jax.experiments.ch12_abs.cases import BASE, CASES, LABELS, PARAMS, PLANT, SETTINGS, case
+from rfpt_jax.loop import SimResult
 from rfpt_jax.outputs import atomic_directory, write_json
+from rfpt_jax.params import as_arrays
+from rfpt_jax.plants.abs_brake import (
+    ROAD_INDEX,
+    ROADS,
+    burckhardt,
+    mu_peak_closed_form,
+    peak,
+    road_coefficients,
+    road_name,
+)
 from rfpt_jax.precision import enable_x64
 
 EX1_FIGURE_S = 16.0  # the time axis of Figs. 12.2-12.5
@@ -33,93 +48,36 @@ EX1_FIGURE_S = 16.0  # the time axis of Figs. 12.2-12.5
 
 @dataclass
 class CaseRun:
-    case: Any  # AbsCase
+    case: Case
     params: dict[str, Any]
-    result: Any  # SimResult
+    result: SimResult
     metrics: dict[str, Any]
     series: dict[str, np.ndarray]
     compile_s: float
     run_s: float
 
 
-def _jnp_tree(tree):
-    from rfpt_jax.params import as_arrays
-
-    return as_arrays(tree)
-
-
-def case_params(base: Mapping[str, Any], overrides: Mapping[str, float]) -> dict[str, Any]:
-    from rfpt_jax.params import set_path
-
-    out = dict(base)
-    for path, value in overrides.items():
-        out = set_path(out, path, float(value))
-    return out
-
-
 class Runner:
-    """Compiles one closed loop per controller (all cases share the cycle count) and reuses it."""
+    """Runs the cases with :func:`rfpt_jax.experiments.base.simulate_controller` (one compile
+    per controller: all cases share the cycle count) and adds each case's stop and limit."""
 
-    def __init__(self, settings=None, save: bool = True):
-        from rfpt_jax.experiments import ch12_abs as ch
-
-        self.ch = ch
-        self.settings = ch.SETTINGS if settings is None else settings
+    def __init__(self, settings: Settings | None = None, save: bool = True):
+        self.settings = SETTINGS if settings is None else settings
         self.settings.validate()
         self.save = save
-        self._compiled: dict[str, Any] = {}
-        self._limit = None
-
-    def _fn(self, controller: str, p):
-        import jax
-
-        from rfpt_jax.loop import FixedStep, simulate
-
-        if controller not in self._compiled:
-            ch, s = self.ch, self.settings
-            ctl = ch.CONTROLLERS[controller]()
-
-            def run(params):
-                return simulate(
-                    ch.PLANT,
-                    ctl,
-                    params,
-                    ch.initial_state(params),
-                    dt_cycle=s.dt_cycle,
-                    n_cycles=s.n_cycles,
-                    error_fn=ch.error_fn,
-                    integrator=FixedStep(substeps=s.substeps),
-                    window=s.window,
-                    save_every=1,
-                    save=self.save,
-                )
-
-            t0 = time.perf_counter()
-            self._compiled[controller] = (jax.jit(run).lower(p).compile(), time.perf_counter() - t0)
-            return self._compiled[controller]
-        return self._compiled[controller][0], 0.0
+        self._limit = jax.jit(lambda q: rule.limit_stop(q, q["initial_state"]["v"]))
 
     def limit(self, p):
-        import jax
-
-        from rfpt_jax import braking
-
-        if self._limit is None:
-            self._limit = jax.jit(lambda q: braking.limit_stop(q, q["initial_state"]["v"]))
         return {k: float(v) for k, v in self._limit(p).items()}
 
-    def run(self, case, base: Mapping[str, Any] | None = None) -> CaseRun:
-        import jax
-
-        params = case_params(self.ch.PARAMS if base is None else base, case.overrides)
-        p = _jnp_tree(params)
-        fn, compile_s = self._fn(case.controller, p)
-        t0 = time.perf_counter()
-        result = jax.block_until_ready(fn(p))
-        run_s = time.perf_counter() - t0
-        series = trajectory_series(result, p, self.settings.dt_cycle) if self.save else {}
-        metrics = case_metrics(case, p, params, result, series, self.settings, self.limit(p))
-        return CaseRun(case, params, result, metrics, series, compile_s, run_s)
+    def run(self, case: Case, base: Mapping[str, Any] | None = None) -> CaseRun:
+        params = case_params(PARAMS if base is None else base, case)
+        (controller,) = BASE.case_controllers(case)
+        run = simulate_controller(BASE, controller, params, self.settings, save=self.save)
+        p = as_arrays(params)
+        series = trajectory_series(run.result, p, self.settings.dt_cycle) if self.save else {}
+        metrics = case_metrics(case, p, params, run.result, series, self.settings, self.limit(p))
+        return CaseRun(case, params, run.result, metrics, series, run.compile_s, run.run_s)
 
 
 # ------------------------------------------------------------------------------ metrics
@@ -128,22 +86,18 @@ class Runner:
 def trajectory_series(result, p, dt: float) -> dict[str, np.ndarray]:
     """Per-cycle signals of a saved run: speeds, friction, slip, pressure, torque, the desired
     and the realized wheel jerk, the rule's ``theta'_est``, the road."""
-    import jax
-    import jax.numpy as jnp
-
-    from rfpt_jax import braking
 
     tr = result.trajectory
-    plant = braking.PLANT
+    plant = PLANT
     pp = p["plant"]
-    fr = braking.friction_along(tr.t, tr.states, p)
+    fr = rule.friction_along(tr.t, tr.states, p)
     t_next = jnp.concatenate([tr.t[1:], tr.t[-1:] + dt])
     x_next = jnp.concatenate([tr.states[1:], result.final_state[None]], axis=0)
     wd = jax.vmap(lambda t, x: plant.wheel_acceleration(t, x, pp))
     acc = jax.vmap(lambda t, x: plant.acceleration(t, x, pp))
     w_dot, w_dot_next = wd(tr.t, tr.states), wd(t_next, x_next)
     accel = acc(tr.t, tr.states)
-    theta = braking.estimated_theta(accel, tr.states[:, 1], p["model"])
+    theta = rule.estimated_theta(accel, tr.states[:, 1], p["model"])
     theta_dot = jnp.concatenate([jnp.zeros(1), jnp.diff(theta) / dt])
     x = np.asarray(tr.states)
     r = float(pp["r"])
@@ -173,17 +127,15 @@ def _f(v) -> float | None:
 
 def case_metrics(case, p, params, result, series, settings, limit) -> dict[str, Any]:
     """The ``cases.<name>`` block of ``summary.json``."""
-    from rfpt_jax import braking
-    from rfpt_jax.plants.abs_brake import mu_peak_closed_form, road_name
 
-    stop = {k: float(v) for k, v in braking.stop_of_run(result.final_state, p, 0.0).items()}
+    stop = {k: float(v) for k, v in rule.stop_of_run(result.final_state, p, 0.0).items()}
     stopped = bool(stop["stopped"])
     v0 = float(params["initial_state"]["v"])
     pl = params["plant"]
     scheduled = pl["schedule"]["on"] > 0.5
     out: dict[str, Any] = {
         "label": case.label,
-        "controller": case.controller,
+        "controller": case.controllers[0],
         "overrides": dict(case.overrides),
         "road": "Ex1 schedule" if scheduled else road_name(pl["road"]),
         "J": pl["J"],
@@ -199,7 +151,7 @@ def case_metrics(case, p, params, result, series, settings, limit) -> dict[str, 
     }
     if not scheduled and pl["speed_on_slip"] == 0.0:
         _, mu_star = mu_peak_closed_form(road_name(pl["road"]))
-        cf = braking.closed_form_limit(v0, mu_star, pl["g"])
+        cf = rule.closed_form_limit(v0, mu_star, pl["g"])
         out["closed_form_m"] = cf
         out["ratio_to_closed_form"] = stop["stop_distance_m"] / cf if stopped else None
     else:
@@ -218,7 +170,7 @@ def case_metrics(case, p, params, result, series, settings, limit) -> dict[str, 
         out["first_lock_s"] = _f(s["t"][first[0]]) if first.size else None
         out["max_pressure"] = _f(np.max(s["Pb"]))
         out["max_torque_Nm"] = _f(np.max(s["Tb"]))
-        if case.controller in ("rule", "rfpt"):
+        if case.controllers[0] in ("rule", "rfpt"):
             # cycles where the realized jerk can follow: wheel turning, pressure not clipped
             active = moving & (s["omega"] > 0.0) & (s["Pb"] > 0.0)
             err = (s["jerk_desired"] - s["jerk_realized"])[active]
@@ -239,9 +191,6 @@ def case_metrics(case, p, params, result, series, settings, limit) -> dict[str, 
 
 def mu_checks() -> dict[str, Any]:
     """Table 3.1 curves: peak slip and friction, friction at a few slips, speed factor."""
-    import jax.numpy as jnp
-
-    from rfpt_jax.plants.abs_brake import ROAD_INDEX, ROADS, burckhardt, peak, road_coefficients
 
     out = {}
     for name in ROADS:
@@ -414,21 +363,19 @@ def closing_note(cases: Mapping[str, Mapping[str, Any]]) -> str:
 def run_all(
     names: Sequence[str] | None = None, settings=None, base: Mapping[str, Any] | None = None
 ) -> dict[str, CaseRun]:
-    from rfpt_jax.experiments import ch12_abs as ch
 
     runner = Runner(settings)
-    chosen = [c.name for c in ch.CASES] if names is None else list(names)
-    return {name: runner.run(ch.case(name), base) for name in chosen}
+    chosen = [c.name for c in CASES] if names is None else list(names)
+    return {name: runner.run(case(name), base) for name in chosen}
 
 
 def summary(runs: Mapping[str, CaseRun], settings, params=None) -> dict[str, Any]:
     """The chapter's summary: cases, claims, closing note, Table 3.1 checks, base params."""
-    from rfpt_jax.experiments import ch12_abs as ch
 
     cases = {name: r.metrics for name, r in runs.items()}
     return {
-        "experiment": ch.EXPERIMENT.name,
-        "description": ch.EXPERIMENT.description,
+        "experiment": BASE.name,
+        "description": BASE.description,
         "settings": {
             "dt_cycle": settings.dt_cycle,
             "horizon": settings.horizon,
@@ -438,8 +385,8 @@ def summary(runs: Mapping[str, CaseRun], settings, params=None) -> dict[str, Any
         "claims": claims(cases),
         "note": closing_note(cases),
         "mu_checks": mu_checks(),
-        "params": ch.PARAMS if params is None else params,
-        "labels": dict(ch.LABELS),
+        "params": PARAMS if params is None else params,
+        "labels": dict(LABELS),
         "timing_s": {
             name: {"compile": round(r.compile_s, 3), "run": round(r.run_s, 3)}
             for name, r in runs.items()
@@ -449,12 +396,11 @@ def summary(runs: Mapping[str, CaseRun], settings, params=None) -> dict[str, Any
 
 def write_run(out: Path, runs: Mapping[str, CaseRun], settings) -> dict[str, Any]:
     """``summary.json``, figures and ``trajectories.npz`` into ``out`` (atomically)."""
-    from rfpt_jax import braking_figures as figs
 
     summ = summary(runs, settings)
     with atomic_directory(out) as tmp:
         write_json(tmp / "summary.json", summ)
-        figs.write_all(tmp, runs, summ)
+        figures.write_all(tmp, runs, summ)
         arrays = {f"{name}/{k}": v for name, r in runs.items() for k, v in r.series.items()}
         np.savez_compressed(tmp / "trajectories.npz", **arrays)
     return summ
@@ -465,7 +411,9 @@ def write_run(out: Path, runs: Mapping[str, CaseRun], settings) -> dict[str, Any
 
 def main(argv: Sequence[str] | None = None) -> int:
     enable_x64()
-    ap = argparse.ArgumentParser(prog="python -m rfpt_jax.braking_runs", description=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="python -m rfpt_jax.experiments.ch12_abs.runs", description=__doc__
+    )
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run the ch12-abs cases")
     r.add_argument("--out", default="runs/ch12-abs")
@@ -473,18 +421,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--horizon", type=float, help="seconds (default: the experiment's)")
     args = ap.parse_args(argv)
 
-    from rfpt_jax.experiments import ch12_abs as ch
-
     names = None
     if args.cases:
         names = [n.strip() for n in args.cases.split(",") if n.strip()]
         try:
             for n in names:
-                ch.case(n)
+                case(n)
         except KeyError as e:
             print(f"error: {e.args[0]}", file=sys.stderr)
             return 2
-    settings = ch.SETTINGS if args.horizon is None else replace(ch.SETTINGS, horizon=args.horizon)
+    settings = SETTINGS if args.horizon is None else replace(SETTINGS, horizon=args.horizon)
     runs = run_all(names, settings)
     summ = write_run(Path(args.out), runs, settings)
     w = max(len(n) for n in runs)

@@ -8,7 +8,7 @@ Controllers (ch. 11.2, Fig. 11.5), every cycle ``dt_cycle``:
 
 ==== ===================================================================================
 C1   ``r2 = E_f,fit^{-1}(q0, E_f^d)``: the inverse of the two-stage cubic fit of the model's
-     stationary ``E_f`` (:func:`rfpt_jax.traffic_stationary.invert_emission`)
+     stationary ``E_f`` (:func:`rfpt_jax.plants.traffic.invert_emission`)
 C2   C1 with the desired ``E_f`` first deformed by RFPT G2 (4.8), ``K = -1e10``,
      ``A = 5e-12``, ``B = 1``: ``r_n = G2(r_{n-1}, E_f^d, E_f,obs)``, ``r2 = E_f,fit^{-1}(r_n)``
 ==== ===================================================================================
@@ -42,6 +42,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import diffrax
@@ -51,8 +52,9 @@ import numpy as np
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
-from rfpt_jax import traffic_stationary as ts
 from rfpt_jax.experiments.base import Claim, Experiment, Settings, claim_metric
+from rfpt_jax.experiments.ch11_traffic import figures as tf
+from rfpt_jax.experiments.ch11_traffic import stationary as ts
 from rfpt_jax.loop import FixedStep, SimResult, simulate
 from rfpt_jax.params import as_arrays
 from rfpt_jax.plants.traffic import (
@@ -190,7 +192,7 @@ def with_emission_fit(inner: ctl.Controller, source: str) -> ctl.Controller:
         info, s = inner.update(s, meas, view(params, coef, meas.t), dt)
         return info, (coef, s)
 
-    return ctl.Controller(init, update)
+    return ctl.Controller(init, update, inner.rfpt_key)
 
 
 def c1(source: str = "model") -> ctl.Controller:
@@ -266,7 +268,6 @@ EXPERIMENT = Experiment(
     error_names=("e_Ef",),
     claims=CLAIMS,
     labels=LABELS,
-    rfpt_keys={"C2-exact": "G2", "C2-approx": "G2"},
 )
 
 # --------------------------------------------------------------------------- the case matrix
@@ -852,14 +853,12 @@ def extend_outputs(
     """Add the ch. 11 analysis to a run: ``summary`` gains ``"stationary"``, ``"stability"``,
     ``"fits"``, ``"inverse"``, ``"jacobian_11_28"``, ``"cases"`` and ``"case_claims"`` (the
     claims of ch. 11.2 measured on the case matrix; also appended to ``"claims"``), and
-    ``out_dir`` gains the figures of :mod:`rfpt_jax.traffic_figures`.
+    ``out_dir`` gains the figures of :mod:`.figures`.
 
     This is the hook ``rfpt run ch11-traffic`` needs after the generic summary is built
     (``settings`` is accepted for that signature; the case matrix uses its own cycle times).
     ``records`` (from :func:`run_cases`) replaces simulating ``cases``.
     """
-    from pathlib import Path
-
     rep = stationary_report(params["plant"])
     recs = run_cases(params, cases) if records is None else records
     claims = case_claims(recs)
@@ -912,8 +911,6 @@ def extend_outputs(
             ),
         }
     if figures:
-        from rfpt_jax import traffic_figures as tf
-
         out = Path(out_dir)
         tf.all_figures(out, rep["_arrays"], recs, sw)
     return summary

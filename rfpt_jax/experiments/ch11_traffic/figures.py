@@ -21,17 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from rfpt_jax import traffic_stationary as ts
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
+from rfpt_jax import plotting
+from rfpt_jax.experiments.ch11_traffic import stationary as ts
 
 DENS = ("rho1", "rho2", "rho3", "rho4", "rho5")
 SPEEDS = ("v1", "v2", "v3")
@@ -39,12 +30,13 @@ SPEEDS = ("v1", "v2", "v3")
 
 def plot_fits(path: Path, arrays: Mapping[str, Any], q0_values: Sequence[float] = (50.0, 400.0)):
     """Stationary values (markers) and the two-stage cubic fit (lines) against ``r2``."""
-    plt = _pyplot()
     m, fit, F = arrays["map"], arrays["fit"], arrays["fields"]
     q0s, r2s = np.asarray(m.q0), np.asarray(m.r2)
     r2f = np.linspace(0.0, r2s[-1], 200)
     names = list(ts.FIT_NAMES)
-    fig, axes = plt.subplots(3, len(q0_values), figsize=(6 * len(q0_values), 10), squeeze=False)
+    fig, axes = plotting.subplots(
+        3, len(q0_values), figsize=(6 * len(q0_values), 10), squeeze=False
+    )
     for col, q0 in enumerate(q0_values):
         i = int(np.argmin(np.abs(q0s - q0)))
         pred = np.asarray(ts.eval_fit(fit.coef, np.full_like(r2f, q0s[i]), r2f))
@@ -65,12 +57,11 @@ def plot_fits(path: Path, arrays: Mapping[str, Any], q0_values: Sequence[float] 
     fig.suptitle("Stationary solutions and their cubic fits in r2 (coefficients cubic in q0)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def plot_coefficients(path: Path, arrays: Mapping[str, Any]):
     """First-stage coefficients ``c_k(q0)`` (markers) and their cubic fits in ``q0`` (lines)."""
-    plt = _pyplot()
     m, fit = arrays["map"], arrays["fit"]
     q0s = np.asarray(m.q0)
     q0f = np.linspace(q0s[0], q0s[-1], 200)
@@ -79,7 +70,7 @@ def plot_coefficients(path: Path, arrays: Mapping[str, Any]):
     coef = np.asarray(fit.coef)  # (4 j, 4 k, n)
     names = list(ts.FIT_NAMES)
     groups = (DENS, SPEEDS, ("E_f",))
-    fig, axes = plt.subplots(4, 3, figsize=(15, 12), squeeze=False)
+    fig, axes = plotting.subplots(4, 3, figsize=(15, 12), squeeze=False)
     for k in range(4):
         for col, group in enumerate(groups):
             ax = axes[k, col]
@@ -100,18 +91,17 @@ def plot_coefficients(path: Path, arrays: Mapping[str, Any]):
     fig.suptitle("Coefficients of the r2-cubics against q0 and their cubic fits (Figs. 11.2-11.4)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def plot_eigenvalues(path: Path, arrays: Mapping[str, Any]):
     """Heat maps of ``max Re(lambda)`` and ``max |Im(lambda)|`` over the grid (1/h)."""
-    plt = _pyplot()
     m = arrays["map"]
     q0s, r2s = np.asarray(m.q0), np.asarray(m.r2)
     ev = np.asarray(m.eigenvalues)
     re = np.asarray(m.max_real_eig)
     im = np.abs(ev.imag).max(-1)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
+    fig, axes = plotting.subplots(1, 2, figsize=(13, 5))
     for ax, data, title, cmap in (
         (axes[0], re, "largest real part of the eigenvalues of A (11.27) [1/h]", "viridis"),
         (axes[1], im, "largest |imaginary part| [1/h] (damped fluctuations)", "magma"),
@@ -127,13 +117,12 @@ def plot_eigenvalues(path: Path, arrays: Mapping[str, Any]):
     fig.suptitle("Stability of the stationary solutions (all real parts < 0: stable)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def plot_schedules(path: Path, recs: Mapping[str, Mapping[str, Any]]):
     """``E_f^d`` (upper) and ``q0`` (lower) for Ex1 and Ex2 (Figs. 11.6 and 11.9)."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(13, 6), sharex=True)
+    fig, axes = plotting.subplots(2, 2, figsize=(13, 6), sharex=True)
     for col, ex in enumerate((1, 2)):
         rec = _first(recs, ex, dt_max=True)
         if rec is None:
@@ -148,7 +137,7 @@ def plot_schedules(path: Path, recs: Mapping[str, Mapping[str, Any]]):
             ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def _first(recs, ex, dt_max=False):
@@ -175,9 +164,8 @@ def _label(rec) -> str:
 
 def plot_errors(path: Path, recs: Mapping[str, Mapping[str, Any]], ex: int, window=(0.5, 6.0)):
     """Signed tracking error ``E_f^d - E_f`` per case (Figs. 11.7, 11.10)."""
-    plt = _pyplot()
     rows = _case_order(recs, ex)
-    fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.9 * len(rows) + 0.8), sharex=True)
+    fig, axes = plotting.subplots(len(rows), 1, figsize=(11, 1.9 * len(rows) + 0.8), sharex=True)
     axes = np.atleast_1d(axes)
     for ax, rec in zip(axes, rows, strict=True):
         if "t_dense" in rec:
@@ -209,14 +197,13 @@ def plot_errors(path: Path, recs: Mapping[str, Mapping[str, Any]], ex: int, wind
     fig.suptitle(f"Ex{ex}: tracking error of the emission factor [veh km²/h³]", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def plot_ramp(path: Path, recs: Mapping[str, Mapping[str, Any]], ex: int):
     """Ramp flow ``r2`` per case (Figs. 11.8, 11.11)."""
-    plt = _pyplot()
     rows = _case_order(recs, ex)
-    fig, axes = plt.subplots(len(rows), 1, figsize=(11, 1.6 * len(rows) + 0.8), sharex=True)
+    fig, axes = plotting.subplots(len(rows), 1, figsize=(11, 1.6 * len(rows) + 0.8), sharex=True)
     axes = np.atleast_1d(axes)
     for ax, rec in zip(axes, rows, strict=True):
         ax.step(rec["t"], rec["r2"], where="post", lw=0.9, color="C2")
@@ -236,13 +223,12 @@ def plot_ramp(path: Path, recs: Mapping[str, Mapping[str, Any]], ex: int):
     fig.suptitle(f"Ex{ex}: ramp flow r2 (control signal, clipped to [0, 522])", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def plot_rfpt_sweep(path: Path, sweep: Mapping[str, Any]):
     """C2's RMS error against the RFPT parameter ``A`` (both sampling times)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plotting.subplots(figsize=(8, 4.5))
     for k, (name, ys) in enumerate(sweep["rms"].items()):
         ax.loglog(sweep["A"], ys, "o-", color=f"C{k}", label=name)
     ax.axvline(5e-12, color="k", ls="--", lw=0.8, label="thesis A = 5e-12")
@@ -253,7 +239,7 @@ def plot_rfpt_sweep(path: Path, sweep: Mapping[str, Any]):
     ax.set_title("C2 against A: |K| A sets the per-cycle gain of the correction", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def all_figures(

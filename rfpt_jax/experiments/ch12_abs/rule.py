@@ -190,7 +190,7 @@ def rfpt_rule(transform: Transform | None = None, key: str = "G2") -> Controller
         g_state = RFPTState(r, ready)
         return info, _advance(state, meas, sig, P, Tb_next, g_state)
 
-    return Controller(_rule_init, update)
+    return Controller(_rule_init, update, key)
 
 
 def locked_wheel() -> Controller:

@@ -1,0 +1,261 @@
+"""Experiments by name or by reference, resolved once at the edge (gymnax's ``make``/``register``).
+
+A *reference* names an :class:`~rfpt_jax.experiments.base.Experiment` (or a function of no
+arguments that returns one) in one of three ways:
+
+``ch6-duffing``
+    a registered name: the thesis's experiments, :func:`register` ed ones, and those installed
+    packages declare in the entry-point group ``rfpt_jax.experiments``
+    (``[project.entry-points."rfpt_jax.experiments"] my-arm = "my_pkg.arm:EXPERIMENT"``);
+``package.module:ATTR``
+    an importable module and one of its attributes;
+``path/to/file.py:ATTR``
+    a Python file, relative to ``relative_to`` (a config file's directory) or else the current
+    directory.  The file is imported once per process under a private module name; its
+    directory is appended to ``sys.path`` so it can import its neighbours.
+
+Nothing is imported until an experiment is asked for, so importing :mod:`rfpt_jax` builds no
+experiment.  :func:`canonical` turns a reference into one another process can resolve (a
+file reference becomes absolute): what Dask workers receive.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import os
+import sys
+from collections.abc import Iterator, Mapping
+from importlib import metadata
+from pathlib import Path
+
+from rfpt_jax.experiments.base import Experiment
+
+#: entry-point group through which installed packages register experiments
+ENTRY_POINT_GROUP = "rfpt_jax.experiments"
+
+_PKG = "rfpt_jax.experiments"
+#: the thesis's experiments, by reference (imported on first use)
+BUILTIN: dict[str, str] = {
+    "plants-gallery": f"{_PKG}.plants_gallery:EXPERIMENT",
+    "ch5-fhn": f"{_PKG}.ch5_fhn:EXPERIMENT",
+    "ch5-fhn-noise": f"{_PKG}.ch5_fhn:EXPERIMENT_NOISE",
+    "ch5-chua": f"{_PKG}.ch5_chua:EXPERIMENT",
+    "ch6-duffing": f"{_PKG}.ch6_duffing:EXPERIMENT",
+    "ch7-double-pendulum": f"{_PKG}.ch7_double_pendulum:EXPERIMENT",
+    "ch8-vdp": f"{_PKG}.ch8_vdp:EXPERIMENT",
+    "ch9-flc-pendulum": f"{_PKG}.ch9_flc_pendulum:EXPERIMENT",
+    "ch10-nn-pendulum": f"{_PKG}.ch10_nn_pendulum:EXPERIMENT",
+    "ch11-traffic": f"{_PKG}.ch11_traffic:EXPERIMENT",
+    "ch12-abs": f"{_PKG}.ch12_abs:EXPERIMENT",
+}
+
+#: name -> Experiment (registered in this process) or reference string
+_REGISTERED: dict[str, Experiment | str] = {}
+#: resolved references, so that one reference is one Experiment object per process
+_LOADED: dict[str, Experiment] = {}
+
+
+class ExperimentError(ValueError):
+    """An experiment name or reference that does not resolve; the message is one line."""
+
+
+def _entry_points() -> dict[str, str]:
+    return {ep.name: ep.value for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def register(experiment: Experiment | str, name: str | None = None, *, replace: bool = False):
+    """Make ``experiment`` (an :class:`Experiment`, or a reference string resolved on first
+    use) available by ``name`` (default: ``experiment.name``); returns the name.
+
+    A name already taken (by the thesis, an entry point or an earlier call) raises
+    :class:`ExperimentError` unless ``replace``.  A name registered with an object is known to
+    this process only; register a reference string for Dask workers to find it too.
+    """
+    if name is None:
+        if not isinstance(experiment, Experiment):
+            raise ExperimentError("register: a reference string needs a name")
+        name = experiment.name
+    if not isinstance(name, str) or not name or ":" in name:
+        raise ExperimentError(f"register: {name!r} is not a valid experiment name")
+    if not isinstance(experiment, Experiment | str):
+        raise ExperimentError(f"register {name!r}: expected an Experiment or a reference string")
+    if not replace and name in names():
+        raise ExperimentError(f"experiment {name!r} is already registered (use replace=True)")
+    _REGISTERED[name] = experiment
+    return name
+
+
+def names() -> list[str]:
+    """Every registered name: the thesis's, this process's, the entry points' (that order)."""
+    return list(dict.fromkeys([*BUILTIN, *_REGISTERED, *_entry_points()]))
+
+
+def _named(name: str) -> Experiment | str | None:
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    if name in BUILTIN:
+        return BUILTIN[name]
+    return _entry_points().get(name)
+
+
+def get(ref: str | Experiment, *, relative_to: str | os.PathLike | None = None) -> Experiment:
+    """The experiment ``ref`` names (see the module docstring); an :class:`Experiment` is
+    returned as is.  Anything that does not resolve raises :class:`ExperimentError`."""
+    if isinstance(ref, Experiment):
+        return ref
+    if not isinstance(ref, str) or not ref.strip():
+        raise ExperimentError(f"expected an experiment name or reference, got {ref!r}")
+    if ":" not in ref:
+        target = _named(ref)
+        if target is None:
+            raise ExperimentError(
+                f"unknown experiment {ref!r}; known: {', '.join(names())} (or a reference "
+                "'package.module:ATTR' or 'path/to/file.py:ATTR')"
+            )
+        return target if isinstance(target, Experiment) else _load(target, None, ref)
+    return _load(ref, relative_to, ref)
+
+
+def canonical(ref: str | Experiment, *, relative_to: str | os.PathLike | None = None) -> str:
+    """A reference that resolves to the same experiment in another process (an absolute file
+    path; a name registered with an object in this process has none: :class:`ExperimentError`)."""
+    if isinstance(ref, Experiment):
+        for name, target in _REGISTERED.items():
+            if target is ref:
+                return canonical(name)
+        for key, exp in _LOADED.items():
+            if exp is ref:
+                return key
+        raise ExperimentError(f"experiment {ref.name!r} has no reference another process can load")
+    if ":" not in ref:
+        target = _named(ref)
+        if isinstance(target, Experiment):
+            raise ExperimentError(
+                f"experiment {ref!r} was registered in this process only; other processes (Dask "
+                "workers) need a reference 'package.module:ATTR' or 'path/to/file.py:ATTR'"
+            )
+        if target is None:
+            get(ref)  # raises the unknown-name error
+        return ref
+    target, attr = _split(ref)
+    if _is_file(target):
+        return f"{_file_path(target, relative_to, ref)}:{attr}"
+    return ref
+
+
+def _split(ref: str) -> tuple[str, str]:
+    target, _, attr = ref.rpartition(":")
+    if not target or not attr.isidentifier():
+        raise ExperimentError(
+            f"experiment reference {ref!r}: expected 'package.module:ATTR' or "
+            "'path/to/file.py:ATTR'"
+        )
+    return target, attr
+
+
+def _is_file(target: str) -> bool:
+    return target.endswith(".py") or "/" in target or os.sep in target
+
+
+def _file_path(target: str, relative_to, ref: str) -> Path:
+    base = Path.cwd() if relative_to is None else Path(relative_to)
+    path = (base / Path(target).expanduser()).resolve()
+    if not path.is_file():
+        raise ExperimentError(f"experiment reference {ref!r}: no file {str(path)!r}")
+    return path
+
+
+def _load(ref: str, relative_to, shown: str) -> Experiment:
+    target, attr = _split(ref)
+    if _is_file(target):
+        path = _file_path(target, relative_to, shown)
+        key = f"{path}:{attr}"
+        if key not in _LOADED:
+            _LOADED[key] = _experiment(_attribute(_import_file(path, shown), attr, shown), shown)
+        return _LOADED[key]
+    if ref not in _LOADED:
+        try:
+            module = importlib.import_module(target)
+        except ModuleNotFoundError as e:
+            raise ExperimentError(f"experiment reference {shown!r}: {e}") from None
+        except Exception as e:  # noqa: BLE001 - the user's module failed: say so in one line
+            raise ExperimentError(
+                f"experiment reference {shown!r}: importing {target} failed: "
+                f"{type(e).__name__}: {e}"
+            ) from None
+        _LOADED[ref] = _experiment(_attribute(module, attr, shown), shown)
+    return _LOADED[ref]
+
+
+def _attribute(module, attr: str, shown: str):
+    if not hasattr(module, attr):
+        raise ExperimentError(f"experiment reference {shown!r}: {module.__name__} has no {attr!r}")
+    return getattr(module, attr)
+
+
+def _import_file(path: Path, shown: str):
+    digest = hashlib.sha1(str(path).encode()).hexdigest()[:10]
+    name = f"_rfpt_user_{path.stem.replace('-', '_')}_{digest}"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ExperimentError(f"experiment reference {shown!r}: {path} is not a Python file")
+    module = importlib.util.module_from_spec(spec)
+    if str(path.parent) not in sys.path:
+        sys.path.append(str(path.parent))  # its neighbours, after everything installed
+    sys.modules[name] = module  # dataclasses and pickling look the module up by name
+    try:
+        spec.loader.exec_module(module)
+    except Exception as e:  # noqa: BLE001 - the user's file failed: say so in one line
+        del sys.modules[name]
+        raise ExperimentError(
+            f"experiment reference {shown!r}: importing {path} failed: {type(e).__name__}: {e}"
+        ) from None
+    return module
+
+
+def _experiment(obj, shown: str) -> Experiment:
+    if not isinstance(obj, Experiment) and callable(obj):
+        obj = obj()
+    if not isinstance(obj, Experiment):
+        raise ExperimentError(
+            f"experiment reference {shown!r}: got a {type(obj).__name__}, not an "
+            "rfpt_jax.Experiment (or a function returning one)"
+        )
+    return obj
+
+
+class Experiments(Mapping[str, Experiment]):
+    """A read-only view of the registered experiments by name, loaded on access."""
+
+    def __getitem__(self, name: str) -> Experiment:
+        if not isinstance(name, str) or ":" in name or _named(name) is None:
+            raise KeyError(name)
+        return get(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(names())
+
+    def __len__(self) -> int:
+        return len(names())
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and ":" not in name and _named(name) is not None
+
+
+#: every registered experiment by name (loaded on access)
+EXPERIMENTS = Experiments()
+
+__all__ = [
+    "BUILTIN",
+    "ENTRY_POINT_GROUP",
+    "EXPERIMENTS",
+    "ExperimentError",
+    "canonical",
+    "get",
+    "names",
+    "register",
+]
