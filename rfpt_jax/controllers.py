@@ -165,7 +165,13 @@ def _law_and_transform_init(law: Law, tracking: TrackingFn, transform_init: Call
 
 
 def inverse_dynamics(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Controller:
-    """Kinematic law through the approximate inverse model, no adaptation (C3)."""
+    """Kinematic law through the approximate inverse model, no adaptation (C3).
+
+    Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
+    coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
+    the law's desired response is of that shape, ``plant.inverse`` maps it to the control
+    ``(nu,)`` (a scalar for one input) and ``plant.response`` gives ``(nr,)`` or a scalar.
+    """
 
     def init(params, meas):
         return law.init(_tracked(tracking, meas, params).q.shape)
@@ -181,7 +187,16 @@ def inverse_dynamics(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Co
 def response_rfpt(
     plant: AbstractPlant, law: Law, tracking: TrackingFn, transform: Transform, key: str = "G2"
 ) -> Controller:
-    """RFPT-based PD: G2 (eq. 4.8) deforms the desired response before the inverse (C6)."""
+    """RFPT-based PD: G2 (eq. 4.8) deforms the desired response before the inverse (C6).
+
+    ``params["rfpt"][key]`` holds the transform's ``A, B, K`` (``key`` is recorded as the
+    controller's ``rfpt_key``).
+
+    Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
+    coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
+    the law's desired response is of that shape, ``plant.inverse`` maps it to the control
+    ``(nu,)`` (a scalar for one input) and ``plant.response`` gives ``(nr,)`` or a scalar.
+    """
 
     init = _law_and_transform_init(law, tracking, transform.init)
 
@@ -208,6 +223,12 @@ def force_rfpt(
 
     ``u^d_appr = phi_appr^{-1}(r^d)`` and ``h = phi_appr^{-1}(r_obs)``, both at the current
     measured state: ``h`` is the force the model would need for what the plant just did.
+
+    Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
+    coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
+    the law's desired response is of that shape, ``plant.inverse`` maps it to the control
+    ``(nu,)`` (a scalar for one input) and ``plant.response`` gives ``(nr,)`` or a scalar.
+    The transform acts on the control, shape ``(nu,)``.
     """
 
     init = _law_and_transform_init(law, tracking, transform.init)
@@ -239,6 +260,11 @@ def fixed_point_mrac(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Co
     The same loop as :func:`force_rfpt` with G1 replaced by the plain fixed-point step for
     ``h(u) = u^d_appr`` with gain ``gamma = params["mrac"]["gain"]``, no sigmoid saturation and
     no ``K``.  It contracts where ``|1 - gamma h'| < 1``.
+
+    Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
+    coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
+    the law's desired response is of that shape, ``plant.inverse`` maps it to the control
+    ``(nu,)`` (a scalar for one input) and ``plant.response`` gives ``(nr,)`` or a scalar.
     """
 
     def no_history(shape):
@@ -284,6 +310,11 @@ def recalculated(
     """The "recalculated" cascade of ch. 6.1: C1 without ``transform``, C4 with G3 (eq. 6.4).
 
     See the module docstring for the exact update.  ``second_law`` defaults to ``law``.
+
+    Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
+    coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
+    the law's desired response is of that shape, ``plant.inverse`` maps it to the control
+    ``(nu,)`` (a scalar for one input) and ``plant.response`` gives ``(nr,)`` or a scalar.
     """
     second = law if second_law is None else second_law
 

@@ -261,6 +261,14 @@ def simulate(
     recomputes a segment's cycles during the backward pass, so the memory of a gradient is
     ``O(n_cycles / B + B)`` cycles instead of ``O(n_cycles)``, for about one extra forward run
     (``B ~ sqrt(n_cycles)`` minimises it; see :func:`rfpt_jax.tune.default_checkpoint`).
+
+    Shapes: ``initial_state`` is ``(nx,)`` with ``nx = len(plant.state_names)``; the
+    controller's control is ``(nu,)`` (``nu = len(plant.input_names)``; a scalar when
+    ``nu = 1``), its desired and deformed responses and ``plant.response`` are ``(nr,)`` or
+    scalars; ``error_fn`` returns ``(ne,)`` or a scalar.  Scalars become shape ``(1,)``; any
+    other shape raises :class:`rfpt_jax.signals.ShapeError` naming the signal.  The result's
+    trajectory is ``t (T,)``, ``states (T, nx)``, ``u (T, nu)``, ``r_d, r, r_obs (T, nr)``
+    with ``T = n_cycles / save_every``; ``metrics.rms`` is ``(ne,)``.
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:

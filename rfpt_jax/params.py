@@ -12,6 +12,8 @@ import math
 from collections.abc import Iterator, Mapping
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -51,9 +53,6 @@ def get_path(tree: Mapping[str, Any], path: str) -> Any:
 
 def as_arrays(tree: Mapping[str, Any]) -> dict[str, Any]:
     """``tree`` with every leaf a float array (lists become vectors/matrices, not sub-trees)."""
-    import jax
-    import jax.numpy as jnp
-
     return jax.tree.map(
         lambda v: jnp.asarray(v, dtype=float), dict(tree), is_leaf=lambda v: isinstance(v, list)
     )

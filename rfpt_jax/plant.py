@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Mapping
+from typing import ClassVar
 
 import equinox as eqx
 from jaxtyping import Array, ArrayLike
@@ -26,14 +27,26 @@ Params = Mapping[str, ArrayLike]
 
 
 class AbstractPlant(eqx.Module):
-    state_names: eqx.AbstractClassVar[tuple[str, ...]]
-    input_names: eqx.AbstractClassVar[tuple[str, ...]]
+    """Subclass it with ``state_names`` and ``input_names`` (plain class attributes) and the
+    three methods; shapes: ``x`` is ``(len(state_names),)``, ``u`` is
+    ``(len(input_names),)``, the response ``r`` is ``(nr,)`` or, for one response, a scalar."""
+
+    state_names: ClassVar[tuple[str, ...]] = ()
+    input_names: ClassVar[tuple[str, ...]] = ()
+
+    def __check_init__(self):
+        if not self.state_names or not self.input_names:
+            raise TypeError(f"{type(self).__name__} must set state_names and input_names")
 
     @abc.abstractmethod
-    def vector_field(self, t: ArrayLike, x: Array, u: Array, params: Params) -> Array: ...
+    def vector_field(self, t: ArrayLike, x: Array, u: Array, params: Params) -> Array:
+        """``dx/dt`` of the true plant, shape ``(nx,)``; ``u`` is held over the cycle."""
 
     @abc.abstractmethod
-    def response(self, t: ArrayLike, x: Array, u: Array, params: Params) -> Array: ...
+    def response(self, t: ArrayLike, x: Array, u: Array, params: Params) -> Array:
+        """The response the controller observes (e.g. an acceleration), ``(nr,)`` or scalar."""
 
     @abc.abstractmethod
-    def inverse(self, t: ArrayLike, x: Array, r: Array, model: Params) -> Array: ...
+    def inverse(self, t: ArrayLike, x: Array, r: Array, model: Params) -> Array:
+        """The approximate model's control for the desired response ``r`` (shape ``(nr,)``):
+        ``(nu,)``, or a scalar for one input."""

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -26,10 +26,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from rfpt_jax import plotting
+from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings, run_key, run_params
 from rfpt_jax.params import as_arrays
-
-if TYPE_CHECKING:
-    from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings
 
 #: smallest magnitude drawn on the log axes (exact zeros would be ``-inf``)
 FLOOR = 1e-12
@@ -62,8 +60,6 @@ def flatten_runs(exp: Experiment, runs: Mapping[str, Any]) -> dict[str, Controll
     in the order of the experiment's cases."""
     if not exp.cases:
         return dict(runs)
-    from rfpt_jax.experiments.base import run_key
-
     return {
         run_key(c, case.name): runs[c][case.name]
         for case in exp.cases
@@ -81,8 +77,6 @@ def collect_series(
     series are keyed ``C/case``, labelled with the controller's and the case's labels, and
     their errors use the case's parameters.
     """
-    from rfpt_jax.experiments.base import run_params
-
     flat = flatten_runs(exp, runs)
     out = {}
     for key, run in flat.items():

@@ -155,22 +155,44 @@ def _transform(step: Callable[..., Array], sigmoid: Sigmoid, gap=_scalar_gap) ->
 
 
 def g1(sigmoid: Sigmoid = tanh) -> Transform:
-    """G1, eq. (4.6): deforms the control force (RFPT-based MRAC)."""
+    """G1, eq. (4.6): deforms the control force (RFPT-based MRAC).
+
+    Shapes: ``init(shape)`` for the transformed quantity's shape (``(1,)`` for a SISO loop);
+    ``update(state, target, observed, params)`` takes ``target`` and ``observed`` of that
+    shape and ``params = {"A", "B", "K"}`` scalars, and returns ``(x, state)`` with ``x`` of
+    that shape.
+    """
     return _transform(rfpt_map, sigmoid)
 
 
 def g2(sigmoid: Sigmoid = tanh) -> Transform:
-    """G2, eq. (4.8): deforms the desired response (RFPT-based PD)."""
+    """G2, eq. (4.8): deforms the desired response (RFPT-based PD).
+
+    Shapes: ``init(shape)`` for the transformed quantity's shape (``(1,)`` for a SISO loop);
+    ``update(state, target, observed, params)`` takes ``target`` and ``observed`` of that
+    shape and ``params = {"A", "B", "K"}`` scalars, and returns ``(x, state)`` with ``x`` of
+    that shape.
+    """
     return _transform(rfpt_map, sigmoid)
 
 
 def g3(sigmoid: Sigmoid = tanh) -> Transform:
-    """G3, eq. (6.4): deforms the input of the recalculating second kinematic law."""
+    """G3, eq. (6.4): deforms the input of the recalculating second kinematic law.
+
+    Shapes: ``init(shape)`` for the transformed quantity's shape (``(1,)`` for a SISO loop);
+    ``update(state, target, observed, params)`` takes ``target`` and ``observed`` of that
+    shape and ``params = {"A", "B", "K"}`` scalars, and returns ``(x, state)`` with ``x`` of
+    that shape.
+    """
     return _transform(rfpt_map, sigmoid)
 
 
 def vector(sigmoid: Sigmoid = tanh, eps: float = 1e-12) -> Transform:
-    """Vector form of ch. 7.2 as an ``(init, update)`` pair (``init`` takes the shape)."""
+    """Vector form of ch. 7.2 as an ``(init, update)`` pair (``init`` takes the shape).
+
+    Shapes: as :func:`g2`, for a quantity of shape ``(n,)``; the deformation acts along
+    ``h = observed - target`` (``G = r`` while ``||h|| < eps``).
+    """
 
     def step(prev, target, observed, A, B, K, sig):
         return vector_rfpt_map(prev, target, observed, A, B, K, sig, eps)

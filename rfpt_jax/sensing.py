@@ -168,6 +168,9 @@ def sensed(controller: Controller, sensor: Sensor, *, key: str = "sensing") -> C
     Each cycle the sensor maps the true state and realized response to what ``controller``
     sees; the inner measurement keeps the true state in ``Measurement.state``.  Cycle ``n``
     uses ``jax.random.fold_in(k0, n)`` with ``k0 = PRNGKey(params[key]["seed"])``.
+
+    Shapes: the sensor's reading has the shape of the state ``(nx,)`` and the realized response
+    ``(nr,)``; ``controller`` sees them in place of the true ones.
     """
 
     def inner_measurement(s_state, k, meas, params, dt):

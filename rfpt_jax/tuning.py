@@ -93,6 +93,9 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
 
     ``inner`` is used only through its stateless ``step`` and its ``gap``; with ``m = 1`` the
     output equals the plain transform's with ``A = 10^logA0`` (the single weight is 1).
+
+    Shapes: as ``inner`` (a transformed quantity of shape ``(n,)``); ``aux`` of the state is
+    ``(m + 1,)``: the ``m`` weights and ``zeta``.
     """
     if m < 1 or window < 1:
         raise ValueError("m and window must be positive")

@@ -64,7 +64,10 @@ def inner_params(params: Mapping[str, ArrayLike], shift: ArrayLike, frozen: Arra
 
 
 def stabilized(inner: Transform, sigma_vs: Sigmoid = tanh) -> Transform:
-    """``inner`` wrapped by the VS-type stabilization of ch. 8.1 (see the module docstring)."""
+    """``inner`` wrapped by the VS-type stabilization of ch. 8.1 (see the module docstring).
+
+    Shapes: as ``inner``; the output ``K_vssm sigma_VS(H / K_vssm)`` has the shape of ``H``.
+    """
 
     def saturate(H, params):
         Kv = params["K_vssm"]

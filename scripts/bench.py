@@ -249,6 +249,7 @@ def numpy_c6(
     has = count > 0
     safe = np.maximum(count, 1)
     rms = np.where(has, np.sqrt(sum_sq / safe), np.nan)
+    rms = np.where(diverged, np.inf, rms)  # as Metrics.rms: a diverged point has no RMS
     return {
         "rms_e1": rms[0],
         "rms_e2": rms[1],

@@ -24,8 +24,8 @@ import time
 from pathlib import Path
 
 from rfpt_jax.cli import main as rfpt_main
-from rfpt_jax.experiments import register
 from rfpt_jax.experiments import ch11_traffic as ch
+from rfpt_jax.experiments import register
 
 
 def main() -> int:

@@ -26,9 +26,9 @@ from rfpt_jax.plants.traffic import R2_MAX, TRUE_PARAMS
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CONSTANT = {**ch.PARAMS, "nominal": {**ch.PARAMS["nominal"], "amp": 0.0}}
 SHORT_CASES = (
-    ch.Case(1, "exact", "C1", ch.DT_SLOW),
-    ch.Case(1, "approx", "C1", ch.DT_SLOW),
-    ch.Case(1, "approx", "C2", ch.DT_FAST),
+    ch.matrix_case(1, "exact", "C1", ch.DT_SLOW),
+    ch.matrix_case(1, "approx", "C1", ch.DT_SLOW),
+    ch.matrix_case(1, "approx", "C2", ch.DT_FAST),
 )
 
 
@@ -154,7 +154,7 @@ def test_error_stats_and_claims_logic():
     assert st["mean"] == pytest.approx((250 * 2.0 - 301) / 551)
 
     def rec(ex, model, c, dt, e):
-        return {"case": ch.Case(ex, model, c, dt), "dense": ch.error_stats(t, e)}
+        return {"case": ch.matrix_case(ex, model, c, dt), "dense": ch.error_stats(t, e)}
 
     s, f = ch.DT_SLOW, ch.DT_FAST
     biased = 1e3 + np.sin(t)

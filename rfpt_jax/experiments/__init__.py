@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
 from rfpt_jax.experiments.registry import (
+    BUILTIN_NAMES,
     ENTRY_POINT_GROUP,
     EXPERIMENTS,
     ExperimentError,
@@ -19,6 +20,7 @@ from rfpt_jax.experiments.registry import (
 )
 
 __all__ = [
+    "BUILTIN_NAMES",
     "ENTRY_POINT_GROUP",
     "EXPERIMENTS",
     "Case",

@@ -95,13 +95,16 @@ class Case:
 
     ``overrides`` maps dotted parameter paths to values, applied on top of the run's
     parameters (after any ``--set``); ``controllers`` are the controllers run in this case
-    (``None``: all of the experiment's).
+    (``None``: all of the experiment's); ``settings`` replaces run settings
+    (``{"dt_cycle": ...}``, ch. 11's two cycle times).  The one case model of every chapter:
+    ch. 12's cases have one controller each, ch. 11's matrix one controller and a cycle time.
     """
 
     name: str
     label: str = ""
     overrides: Mapping[str, float] = field(default_factory=dict)
     controllers: tuple[str, ...] | None = None
+    settings: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -172,7 +175,8 @@ class Experiment:
         }
         object.__setattr__(self, "controllers", controllers)
         object.__setattr__(self, "error_names", tuple(self.error_names))
-        if self.initial_state is None:
+        if self.initial_state is None or getattr(self.initial_state, "from_params", False):
+            # (again after dataclasses.replace: the new params must give every state)
             object.__setattr__(self, "initial_state", _state_from_params(self))
 
     def rfpt_key(self, controller: str) -> str | None:
@@ -214,6 +218,7 @@ def _state_from_params(exp: Experiment) -> Callable[[Mapping[str, Any]], jax.Arr
         s = params["initial_state"]
         return jnp.stack([jnp.asarray(s[n], dtype=float) for n in names])
 
+    initial_state.from_params = True  # type: ignore[attr-defined]
     return initial_state
 
 

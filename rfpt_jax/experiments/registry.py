@@ -51,6 +51,9 @@ BUILTIN: dict[str, str] = {
     "ch12-abs": f"{_PKG}.ch12_abs:EXPERIMENT",
 }
 
+#: the thesis's experiment names, in the thesis's order
+BUILTIN_NAMES: tuple[str, ...] = tuple(BUILTIN)
+
 #: name -> Experiment (registered in this process) or reference string
 _REGISTERED: dict[str, Experiment | str] = {}
 #: resolved references, so that one reference is one Experiment object per process
@@ -102,7 +105,11 @@ def _named(name: str) -> Experiment | str | None:
 
 def get(ref: str | Experiment, *, relative_to: str | os.PathLike | None = None) -> Experiment:
     """The experiment ``ref`` names (see the module docstring); an :class:`Experiment` is
-    returned as is.  Anything that does not resolve raises :class:`ExperimentError`."""
+    returned as is.  Anything that does not resolve raises :class:`ExperimentError`.
+
+    Shapes: none here; the experiment's own docstring (:class:`Experiment`) says what shapes
+    its plant, tracking and error functions take.
+    """
     if isinstance(ref, Experiment):
         return ref
     if not isinstance(ref, str) or not ref.strip():
@@ -251,6 +258,7 @@ EXPERIMENTS = Experiments()
 
 __all__ = [
     "BUILTIN",
+    "BUILTIN_NAMES",
     "ENTRY_POINT_GROUP",
     "EXPERIMENTS",
     "ExperimentError",

@@ -43,7 +43,7 @@ import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import diffrax
 import jax
@@ -52,10 +52,20 @@ import numpy as np
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
-from rfpt_jax.experiments.base import Claim, Experiment, Settings, claim_metric
+from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings, claim_metric, run_loop
 from rfpt_jax.experiments.ch11_traffic import figures as tf
 from rfpt_jax.experiments.ch11_traffic import stationary as ts
-from rfpt_jax.loop import FixedStep, SimResult, simulate
+from rfpt_jax.experiments.ch11_traffic.matrix import (
+    ALL_CASES,
+    DT_FAST,
+    DT_SLOW,
+    HORIZON,
+    HOUR_S,
+    dt_label,
+    entry,
+    matrix_case,
+)
+from rfpt_jax.loop import SimResult
 from rfpt_jax.params import as_arrays
 from rfpt_jax.plants.traffic import (
     R2_MAX,
@@ -65,15 +75,9 @@ from rfpt_jax.plants.traffic import (
     emission_factor,
 )
 
-HOUR_S = 3600.0
-#: 0.028 h = 100.8 s (ch. 11.2) and 10 s
-DT_SLOW = 0.028
-DT_FAST = 10.0 / HOUR_S
 SUBSTEPS = 50  # "maximum step size of the integrator dt/50"
 #: metrics window in hours: after the first half hour, up to 6 h
 WINDOW = (0.5, 6.0)
-#: horizons that are whole numbers of cycles and cover 6 h: 215 x 100.8 s, 2160 x 10 s
-HORIZON = {DT_SLOW: 215 * DT_SLOW, DT_FAST: 2160 * DT_FAST}
 
 # --------------------------------------------------------------------------- scenarios
 
@@ -273,30 +277,6 @@ EXPERIMENT = Experiment(
 # --------------------------------------------------------------------------- the case matrix
 
 
-class Case(NamedTuple):
-    example: int  # 1 or 2
-    model: str  # "exact" or "approx"
-    controller: str  # "C1" or "C2"
-    dt: float  # hours
-
-    @property
-    def name(self) -> str:
-        return f"Ex{self.example}/{self.controller}-{self.model}/{dt_label(self.dt)}"
-
-
-def dt_label(dt: float) -> str:
-    return f"{dt * HOUR_S:g}s"
-
-
-ALL_CASES: tuple[Case, ...] = tuple(
-    Case(ex, model, c, dt)
-    for ex in (1, 2)
-    for dt in (DT_SLOW, DT_FAST)
-    for model in ("exact", "approx")
-    for c in ("C1", "C2")
-)
-
-
 def case_params(base: Mapping[str, Any], example: int, model: str) -> dict[str, Any]:
     """``base`` with the scenario set and ``params["model"]`` = the controller's parameters
     (the true plant's for ``"exact"``, ``base["model"]`` for ``"approx"``)."""
@@ -325,22 +305,22 @@ def simulate_batch(
     window: tuple[float, float] = WINDOW,
     substeps: int = SUBSTEPS,
 ) -> SimResult:
-    """One compile for ``controller`` at cycle ``dt``; ``vmap`` over the parameter trees."""
+    """One compile for ``controller`` at cycle ``dt``; ``vmap`` over the parameter trees
+    (:func:`rfpt_jax.experiments.base.run_loop`, the loop of every run, sweep and tune)."""
     ctrl = {"C1": c1, "C2": c2}[controller]("model")
     horizon = HORIZON.get(dt, 6.0) if horizon is None else horizon
     n_cycles = int(round(horizon / dt))
 
-    def run(p):
-        return simulate(
-            PLANT,
+    def run(p):  # the loop every run, sweep and tune calls, vmapped over the cases
+        return run_loop(
+            EXPERIMENT,
             ctrl,
             p,
-            initial_state(p),
             dt_cycle=dt,
             n_cycles=n_cycles,
-            error_fn=error_fn,
-            integrator=FixedStep(substeps=substeps),
+            substeps=substeps,
             window=window,
+            save=True,
         )
 
     stacked = jax.tree.map(lambda *a: jnp.stack(a), *[_as_arrays(p) for p in params_list])
@@ -421,9 +401,9 @@ def run_cases(
     out: dict[str, dict[str, Any]] = {}
     groups: dict[tuple[str, float], list[Case]] = {}
     for c in cases:
-        groups.setdefault((c.controller, c.dt), []).append(c)
+        groups.setdefault((entry(c).controller, entry(c).dt), []).append(c)
     for (controller, dt), group in groups.items():
-        plist = [with_fit(case_params(base, c.example, c.model)) for c in group]
+        plist = [with_fit(case_params(base, entry(c).example, entry(c).model)) for c in group]
         res = simulate_batch(controller, dt, plist, horizon=horizon, window=window)
         for i, (c, p) in enumerate(zip(group, plist, strict=True)):
             tr = jax.tree.map(lambda a, i=i: np.asarray(a[i]), res.trajectory)
@@ -476,7 +456,7 @@ def run_cases(
 
 def case_summary(rec: Mapping[str, Any]) -> dict[str, Any]:
     """The JSON-able part of one case."""
-    c = rec["case"]
+    c = entry(rec["case"])
     out = {
         "example": c.example,
         "model": c.model,
@@ -900,7 +880,7 @@ def extend_outputs(
         sw = rfpt_A_sweep(params)
         summary["rfpt_A_sweep"] = to_jsonable(sw)
     if plant_scaled:
-        scaled_cases = [c for c in cases if c.example == 2]
+        scaled_cases = [c for c in cases if entry(c).example == 2]
         precs = run_cases(PLANT_SCALED_PARAMS, scaled_cases)
         summary["plant_scaled_reading"] = {
             "what": "simulated road x1.2, controller model = printed parameters, "
@@ -918,9 +898,15 @@ def extend_outputs(
 
 __all__ = [
     "ALL_CASES",
-    "Case",
+    "DT_FAST",
+    "DT_SLOW",
+    "HORIZON",
+    "HOUR_S",
     "EXPERIMENT",
     "case_claims",
+    "dt_label",
+    "entry",
+    "matrix_case",
     "extend_outputs",
     "run_cases",
     "stationary_report",

@@ -23,6 +23,7 @@ import numpy as np
 
 from rfpt_jax import plotting
 from rfpt_jax.experiments.ch11_traffic import stationary as ts
+from rfpt_jax.experiments.ch11_traffic.matrix import entry
 
 DENS = ("rho1", "rho2", "rho3", "rho4", "rho5")
 SPEEDS = ("v1", "v2", "v3")
@@ -141,22 +142,27 @@ def plot_schedules(path: Path, recs: Mapping[str, Mapping[str, Any]]):
 
 
 def _first(recs, ex, dt_max=False):
-    cands = [r for r in recs.values() if r["case"].example == ex]
+    cands = [r for r in recs.values() if entry(r["case"]).example == ex]
     if not cands:
         return None
-    return max(cands, key=lambda r: r["case"].dt) if dt_max else cands[0]
+    return max(cands, key=lambda r: entry(r["case"]).dt) if dt_max else cands[0]
 
 
 def _case_order(recs, ex):
     order = {("C1", "exact"): 0, ("C2", "exact"): 1, ("C1", "approx"): 2, ("C2", "approx"): 3}
-    sel = [r for r in recs.values() if r["case"].example == ex]
+    sel = [entry(r["case"]) for r in recs.values()]
+    sel = [r for r, e in zip(recs.values(), sel, strict=True) if e.example == ex]
     return sorted(
-        sel, key=lambda r: (-r["case"].dt, order[(r["case"].controller, r["case"].model)])
+        sel,
+        key=lambda r: (
+            -entry(r["case"]).dt,
+            order[entry(r["case"]).controller, entry(r["case"]).model],
+        ),
     )
 
 
 def _label(rec) -> str:
-    c = rec["case"]
+    c = entry(rec["case"])
     kind = "exact parameters" if c.model == "exact" else "approximate parameters (x1.2)"
     ctrl = "C1 (fit inverse)" if c.controller == "C1" else "C2 (fit inverse + RFPT G2)"
     return f"{ctrl}, {kind}, dt = {c.dt * 3600:g} s"
@@ -263,7 +269,7 @@ def all_figures(
     if recs:
         add("ch11_schedules.png", plot_schedules, recs)
         for ex in (1, 2):
-            if any(r["case"].example == ex for r in recs.values()):
+            if any(entry(r["case"]).example == ex for r in recs.values()):
                 add(f"ch11_ex{ex}_errors.png", plot_errors, recs, ex)
                 add(f"ch11_ex{ex}_ramp.png", plot_ramp, recs, ex)
     if sweep is not None:
