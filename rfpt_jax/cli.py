@@ -24,11 +24,16 @@ list-valued parameters); ``rfpt tune`` writes one (``run.toml``) with the tuned 
 ``--set`` on the command line still applies on top.  ``rfpt sweep``/``rfpt report`` are
 described in :mod:`rfpt_jax.sweep`, ``rfpt tune`` in :mod:`rfpt_jax.tune`.
 
-The output is built in a temporary sibling directory and renamed into place at the end, so a
-failed run never leaves a directory that looks complete.  Every user mistake (unknown
-experiment, parameter path or controller, malformed or non-finite value, bad settings) is
-reported as one ``rfpt: error: ...`` line on stderr with exit code 2, before anything is
-simulated or written.
+``--out`` is checked before anything is simulated (:func:`rfpt_jax.outputs.check_target`): an
+existing directory is replaced only if it holds an earlier output of the same command, or with
+``--force``; the current directory, its parents and the config's directory never are.  The
+output is built in a temporary sibling directory and renamed into place at the end, so a
+failed or interrupted run never leaves a directory that looks complete.  ``--save-every N``
+keeps every N-th cycle and ``--no-trajectories`` skips ``trajectories.npz``; a run whose
+trajectories cannot fit in memory or on disk is refused before it starts.  Every user mistake
+(unknown experiment, parameter path or controller, malformed or non-finite value, bad
+settings, an output that must not be replaced) and every file-system problem is reported as
+one ``rfpt: error: ...`` line on stderr with exit code 2; Ctrl-C exits with 130.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import signal
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -43,14 +49,22 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rfpt_jax.outputs import atomic_directory, write_json
+from rfpt_jax.outputs import OutputError, atomic_directory, check_target, write_json
 from rfpt_jax.precision import enable_x64
+from rfpt_jax.resources import available_memory, free_disk
+from rfpt_jax.resources import human_bytes as _bytes
 
 if TYPE_CHECKING:
     from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings
 
 PROG = "rfpt"
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+#: seconds to wait for a ``--scheduler`` to answer
+SCHEDULER_TIMEOUT_S = 5
+#: a run keeps its trajectories in memory until it writes them: refuse a run whose estimate
+#: exceeds this share of the available memory
+MEMORY_SHARE = 0.5
 
 #: ``--set sim.NAME=VALUE`` keys and whether they are integers.
 SIM_KEYS: dict[str, bool] = {
@@ -75,6 +89,9 @@ class RunPlan:
     controllers: tuple[str, ...]
     out: Path
     cases: tuple[str, ...] = ()  # selected cases of an experiment with cases (empty: all)
+    force: bool = False  # replace --out even when it is not an earlier run's output
+    trajectories: bool = True  # write trajectories.npz
+    inputs: tuple[str, ...] = ()  # files the run reads (never inside --out)
 
 
 # --------------------------------------------------------------------------- parsing
@@ -120,6 +137,17 @@ def _parser() -> argparse.ArgumentParser:
         metavar="CASE,...",
         help="comma-separated cases to run, for experiments with cases (default: all)",
     )
+    r.add_argument(
+        "--save-every",
+        metavar="N",
+        help="keep every N-th cycle of the trajectories (figures, trajectories.npz; default 1)",
+    )
+    r.add_argument(
+        "--no-trajectories",
+        action="store_true",
+        help="do not write trajectories.npz (summary and figures only)",
+    )
+    _force_option(r)
     sw = sub.add_parser(
         "sweep",
         help="sweep a parameter grid (TOML config) into DIR/results.zarr",
@@ -129,6 +157,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("config", metavar="FILE", help="sweep config (TOML, see sweeps/)")
     sw.add_argument("--out", metavar="DIR", required=True, help="output directory")
     sw.add_argument("--chunk", metavar="N", type=int, default=4096, help="points per block")
+    _force_option(sw, "discard what DIR holds (another sweep, other files) and start afresh")
     sw.add_argument(
         "--devices",
         metavar="all|N",
@@ -155,6 +184,7 @@ def _parser() -> argparse.ArgumentParser:
     tu.add_argument("config", metavar="FILE", help="tune config (TOML, see sweeps/tune-*.toml)")
     tu.add_argument("--out", metavar="DIR", required=True, help="output directory")
     tu.add_argument("--steps", metavar="N", help="optimisation steps (default: the config's)")
+    _force_option(tu)
     rp = sub.add_parser(
         "report",
         help="heatmaps and index.html of a finished sweep",
@@ -162,6 +192,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("directory", metavar="DIR", help="directory written by `rfpt sweep`")
     return p
+
+
+def _force_option(p: argparse.ArgumentParser, text: str | None = None) -> None:
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help=text
+        or "replace --out even if it holds something other than an earlier output of this "
+        "command (never the current directory, a parent of it, or the config's directory)",
+    )
 
 
 def parse_number(text: str, what: str) -> float:
@@ -207,8 +247,10 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     from rfpt_jax.params import ParameterPathError, set_path
 
     name, assignments, file_controllers = args.experiment, [], None
+    inputs: tuple[str, ...] = ()
     if name.endswith(".toml"):
         name, assignments, file_controllers = load_run_file(name)
+        inputs = (args.experiment,)
     if name not in EXPERIMENTS:
         raise UsageError(f"unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}")
     exp = EXPERIMENTS[name]
@@ -217,31 +259,38 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     sim: dict[str, float | int] = {}
     for text in args.sets:
         path, raw = parse_assignment(text)
-        assignments.append((path, parse_number(raw, f"--set {path}"), raw))
-    for path, value, raw in assignments:
+        where = f"--set {path}"
+        assignments.append((path, parse_number(raw, where), raw, where))
+    for path, value, raw, where in assignments:
         if path.startswith("sim."):
             key = path[len("sim.") :]
             if key not in SIM_KEYS:
                 raise UsageError(
-                    f"unknown setting {path!r}; known: {', '.join('sim.' + k for k in SIM_KEYS)}"
+                    f"{where}: unknown setting {path!r}; known: "
+                    f"{', '.join('sim.' + k for k in SIM_KEYS)}"
                 )
             if not isinstance(value, int | float) or isinstance(value, bool):
-                raise UsageError(f"{path}: {raw!r} is not a number")
+                raise UsageError(f"{where}: {raw!r} is not a number")
             if SIM_KEYS[key]:
                 if not float(value).is_integer():
-                    raise UsageError(f"--set {path}: {str(raw).strip()!r} is not an integer")
+                    raise UsageError(f"{where}: {str(raw).strip()!r} is not an integer")
                 value = int(value)
             sim[key] = value
             continue
         try:
             params = set_path(params, path, value)
         except ParameterPathError as e:
-            raise UsageError(str(e)) from None
+            raise UsageError(f"{where}: {e}") from None
         except ValueError as e:
-            raise UsageError(f"--set {path}: {e}") from None
+            raise UsageError(f"{where}: {e}") from None
 
     if args.horizon is not None:
         sim["horizon"] = parse_number(args.horizon, "--horizon")
+    if getattr(args, "save_every", None) is not None:
+        n = parse_number(args.save_every, "--save-every")
+        if not n.is_integer() or n < 1:
+            raise UsageError(f"--save-every: expected a positive integer, got {args.save_every!r}")
+        sim["save_every"] = int(n)
     settings = dataclasses.replace(exp.settings, **sim)
     try:
         settings.validate()
@@ -254,16 +303,73 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     cases = parse_cases(getattr(args, "cases", None), exp, args.sets)
     from rfpt_jax.experiments.base import planned_runs
 
-    if not planned_runs(exp, controllers, cases) and exp.extend is None:
+    pairs = planned_runs(exp, controllers, cases)
+    if not pairs and exp.extend is None:
         raise UsageError("nothing to run: no selected controller runs in the selected cases")
 
-    out = Path(args.out) if args.out else Path("runs") / exp.name
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {str(out)!r} exists and is not a directory")
-    return RunPlan(exp, params, settings, controllers, out, cases)
+    force = bool(getattr(args, "force", False))
+    out = Path(args.out) if args.out is not None else Path("runs") / exp.name
+    try:
+        check_target(out, "run", force=force, protect=inputs)
+    except OutputError as e:
+        raise UsageError(str(e)) from None
+    trajectories = not getattr(args, "no_trajectories", False)
+    check_run_size(exp, params, settings, len(pairs), out, trajectories)
+    return RunPlan(exp, params, settings, controllers, out, cases, force, trajectories, inputs)
 
 
-def load_run_file(path: str) -> tuple[str, list[tuple[str, Any, Any]], list[str] | None]:
+def trajectory_bytes(exp: Experiment, params: Mapping[str, Any], settings: Settings) -> int:
+    """Bytes of one run's saved trajectory (``t``, states, ``u``, ``r_d``, ``r``, ``r_obs``,
+    ``|G'|``, the errors), from the plant's dimensions; the controller's diagnostics ``aux``
+    are counted as 16 values a sample (the ch. 7 tuning keeps 12)."""
+    import jax
+
+    from rfpt_jax.params import as_arrays
+
+    p = as_arrays(params)
+    x0 = jax.eval_shape(exp.initial_state, p)
+    nx = math.prod(x0.shape)
+    nu = len(exp.plant.input_names)
+    r = jax.eval_shape(
+        lambda p, x: exp.plant.response(0.0, x, jax.numpy.zeros(nu), p["plant"]), p, x0
+    )
+    nr = math.prod(r.shape)
+    per_sample = 8 * (1 + nx + nu + 3 * nr + 1 + len(exp.error_names) + 16)
+    return per_sample * (settings.n_cycles // settings.save_every)
+
+
+def check_run_size(
+    exp: Experiment,
+    params: Mapping[str, Any],
+    settings: Settings,
+    n_runs: int,
+    out: Path,
+    trajectories: bool,
+) -> None:
+    """Refuse, before computing, a run whose trajectories cannot fit in memory (they are held
+    until written, about three copies while writing) or whose ``trajectories.npz`` cannot fit
+    on the output's disk; the message names both sizes and the way to shrink them."""
+    if not n_runs:  # an experiment of chapter analysis only (plants-gallery)
+        return
+    per_run = trajectory_bytes(exp, params, settings)
+    need = 3 * per_run * n_runs
+    avail = available_memory()
+    hint = "use --save-every N, a shorter --horizon, or fewer --controllers/--cases"
+    if avail is not None and need > MEMORY_SHARE * avail:
+        raise UsageError(
+            f"{n_runs} run(s) of {settings.n_cycles} cycles would hold about {_bytes(need)} of "
+            f"trajectories in memory, more than half of the {_bytes(avail)} available; {hint}"
+        )
+    if trajectories:
+        free = free_disk(out)
+        if per_run * n_runs > free:
+            raise UsageError(
+                f"trajectories.npz would take about {_bytes(per_run * n_runs)}, more than the "
+                f"{_bytes(free)} free where --out {str(out)!r} goes; {hint}, or --no-trajectories"
+            )
+
+
+def load_run_file(path: str) -> tuple[str, list[tuple[str, Any, Any, str]], list[str] | None]:
     """A run config (TOML): ``experiment``, optional ``controllers`` (list), ``[sim]``
     settings and ``[set]`` parameters (numbers, or lists for list-valued parameters such as a
     ζ schedule).  Returns the experiment, the assignments and the controllers."""
@@ -285,15 +391,17 @@ def load_run_file(path: str) -> tuple[str, list[tuple[str, Any, Any]], list[str]
         not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers)
     ):
         raise UsageError(f"{path}: controllers: expected a list of names")
-    assignments: list[tuple[str, Any, Any]] = []
+    assignments: list[tuple[str, Any, Any, str]] = []  # (path, value, raw, where)
     for table, prefix in (("sim", "sim."), ("set", "")):
         t = src.get(table, {})
         if not isinstance(t, Mapping):
             raise UsageError(f"{path}: {table}: expected a table")
         for key, value in t.items():
+            if isinstance(value, bool):
+                raise UsageError(f"{path}: {table}.{key}: {value!r} is not a number")
             if isinstance(value, float) and not math.isfinite(value):
                 raise UsageError(f"{path}: {table}.{key}: {value!r} is not a finite number")
-            assignments.append((prefix + key, value, value))
+            assignments.append((prefix + key, value, value, f"{path}: {table}.{key}"))
     return name, assignments, controllers
 
 
@@ -353,32 +461,36 @@ def write_outputs(
     runs: Mapping[str, ControllerRun],
     params: Mapping[str, Any],
     settings: Settings,
+    *,
+    force: bool = False,
+    trajectories: bool = True,
+    protect: Sequence[str] = (),
 ) -> None:
-    """Write summary, figures and trajectories to ``out`` atomically (temp dir + rename)."""
-    import numpy as np
-
+    """Write summary, figures and (unless ``trajectories=False``) trajectories to ``out``
+    atomically (temp dir + rename; see :mod:`rfpt_jax.outputs`)."""
     from rfpt_jax import report
 
     series = report.collect_series(exp, runs, params)
     flat = report.flatten_runs(exp, runs)
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, "run", force=force, protect=protect) as tmp:
         if exp.extend is not None:  # chapter analysis: adds figures and summary keys
             exp.extend(tmp, summary, params, settings)
         write_json(tmp / "summary.json", summary)
         report.write_figures(tmp, exp, series, settings)
-        arrays: dict[str, np.ndarray] = {
-            "state_names": np.asarray(exp.plant.state_names),
-            "error_names": np.asarray(exp.error_names),
-        }
-        for name, run in flat.items():
-            tr = run.result.trajectory
-            assert tr is not None
-            for field in ("t", "states", "u", "r_d", "r", "r_obs"):
-                arrays[f"{name}/{field}"] = np.asarray(getattr(tr, field))
-            arrays[f"{name}/errors"] = series[name].errors
-            if tr.aux is not None and tr.aux.shape[-1]:  # controller diagnostics (tuning)
-                arrays[f"{name}/aux"] = np.asarray(tr.aux)
-        np.savez(tmp / "trajectories.npz", **arrays)
+        if trajectories:
+            arrays: dict[str, np.ndarray] = {
+                "state_names": np.asarray(exp.plant.state_names),
+                "error_names": np.asarray(exp.error_names),
+            }
+            for name, run in flat.items():
+                tr = run.result.trajectory
+                assert tr is not None
+                for field in ("t", "states", "u", "r_d", "r", "r_obs"):
+                    arrays[f"{name}/{field}"] = np.asarray(getattr(tr, field))
+                arrays[f"{name}/errors"] = series[name].errors
+                if tr.aux is not None and tr.aux.shape[-1]:  # controller diagnostics (tuning)
+                    arrays[f"{name}/aux"] = np.asarray(tr.aux)
+            np.savez(tmp / "trajectories.npz", **arrays)
 
 
 def execute(plan: RunPlan) -> dict[str, Any]:
@@ -445,7 +557,8 @@ def execute(plan: RunPlan) -> dict[str, Any]:
     total = sum(r.compile_s + r.run_s for r in by_pair.values())
     print(f"simulation wall time: {total:.2f} s", flush=True)
 
-    write_outputs(plan.out, exp, result, runs, plan.params, s)
+    write_outputs(plan.out, exp, result, runs, plan.params, s, force=plan.force,
+                  trajectories=plan.trajectories, protect=plan.inputs)  # fmt: skip
     print(f"wrote {plan.out}")
     return result
 
@@ -490,6 +603,26 @@ def _progress_bar():
     )
 
 
+def _dask_client(args: argparse.Namespace):
+    """A Dask client for ``--dask-workers`` or ``--scheduler`` (and the local cluster to close),
+    or one line naming the missing extra or the address that does not answer."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError(
+            "--dask-workers/--scheduler need the 'distributed' package: "
+            "pip install 'rfpt_jax[dask]'"
+        ) from None
+    if args.scheduler:
+        try:
+            return Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+        except (OSError, TimeoutError, ValueError, TypeError) as e:
+            reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise UsageError(f"--scheduler {args.scheduler!r}: cannot connect: {reason}") from None
+    cluster = LocalCluster(n_workers=args.dask_workers, threads_per_worker=1, processes=True)
+    return Client(cluster), cluster
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``rfpt sweep``: validate everything, then run the blocks with a progress bar."""
     from rfpt_jax import sweep
@@ -503,7 +636,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             raise UsageError("--dask-workers and --scheduler exclude each other")
         devices = _devices(args.devices)
         sweep.check_chunk(args.chunk, len(devices))
-    except sweep.SweepConfigError as e:
+        check_target(args.out, "sweep", force=args.force, protect=(args.config,))
+    except (sweep.SweepConfigError, OutputError) as e:
         raise UsageError(str(e)) from None
     n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
     print(
@@ -511,6 +645,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f"({' x '.join(f'{a.name}[{len(a.values)}]' for a in cfg.axes)}), {n_cycles} cycles each",
         flush=True,
     )
+
+    def warn(line: str) -> None:
+        print(f"{PROG}: warning: {line}", file=sys.stderr, flush=True)
+
+    client = cluster = None
+    if args.dask_workers is not None or args.scheduler:
+        client, cluster = _dask_client(args)
     with _progress_bar() as bar:
         task = bar.add_task("blocks", total=None)
 
@@ -518,36 +659,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             bar.update(task, completed=done, total=total)
 
         try:
-            if args.dask_workers is not None or args.scheduler:
-                from distributed import Client, LocalCluster
-
-                if args.scheduler:
-                    client = Client(args.scheduler)
-                    cluster = None
-                else:
-                    cluster = LocalCluster(
-                        n_workers=args.dask_workers, threads_per_worker=1, processes=True
-                    )
-                    client = Client(cluster)
-                try:
-                    plan = sweep.run_sweep_dask(cfg, args.out, client, chunk=args.chunk,
-                                                progress=progress)  # fmt: skip
-                finally:
-                    client.close()
-                    if cluster is not None:
-                        cluster.close()
+            if client is not None:
+                plan = sweep.run_sweep_dask(cfg, args.out, client, chunk=args.chunk,
+                                            progress=progress, force=args.force,
+                                            log=warn)  # fmt: skip
             else:
-                plan = sweep.run_sweep(
-                    cfg, args.out, chunk=args.chunk, devices=devices, progress=progress
-                )
+                plan = sweep.run_sweep(cfg, args.out, chunk=args.chunk, devices=devices,
+                                       progress=progress, force=args.force, log=warn)  # fmt: skip
         except sweep.SweepConfigError as e:
             raise UsageError(str(e)) from None
-    import xarray as xr
-
-    ds = xr.open_zarr(plan.store)
-    classes, counts = np.unique(ds.stability.values, return_counts=True)
-    print("classes: " + ", ".join(f"{c} {n}" for c, n in zip(classes, counts, strict=True)))
-    print(f"timings: {ds.attrs.get('timings')}")
+        finally:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
+    counts = sweep.class_counts(plan)
+    print("classes: " + ", ".join(f"{c} {n}" for c, n in counts.items()))
+    print(f"timings: {sweep.read_attrs(plan).get('timings')}")
     print(f"wrote {plan.store}")
     return 0
 
@@ -569,8 +697,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
             raise UsageError(f"--steps: expected a positive integer, got {args.steps!r}")
         cfg = dc.replace(cfg, steps=int(steps))
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {str(out)!r} exists and is not a directory")
+    try:
+        check_target(out, "tune", force=args.force, protect=(args.config,))
+    except OutputError as e:
+        raise UsageError(str(e)) from None
     t0 = time.perf_counter()
     print(
         f"{cfg.run.experiment} {cfg.run.controller}: tuning "
@@ -593,7 +723,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     cost = tune.gradient_cost(problem)
     summary = tune_report.summarize(problem, result, cost, {"total": time.perf_counter() - t0})
     best = tune.start(result.best_theta, summary["best_start"])
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, "tune", force=args.force, protect=(args.config,)) as tmp:
         write_json(tmp / "tuned.json", summary)
         (tmp / "run.toml").write_text(tune_report.run_config(problem, best))
         tune_report.write_figures(tmp, problem, result, summary)
@@ -618,8 +748,15 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``rfpt`` console script; returns the exit code."""
+    """Entry point of the ``rfpt`` console script; returns the exit code.
+
+    A user's mistake, and a file-system or environment problem the user can fix (a read-only
+    or full disk, an unreachable scheduler), is one ``rfpt: error:`` line and exit code 2;
+    Ctrl-C is one line and exit code 130.  Neither leaves a half-written output behind.
+    """
     enable_x64()  # before any jax array exists: RFPT cancels catastrophically in float32
+    if hasattr(signal, "SIGXFSZ"):  # a file-size limit: EFBIG from write(), not a dead process
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         args = _parser().parse_args(argv)
     except SystemExit as e:  # argparse usage error (2) or --help (0)
@@ -633,12 +770,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_report(args)
         if args.command == "tune":
             return cmd_tune(args)
-        plan = plan_run(args)
-    except UsageError as e:
+        execute(plan_run(args))
+        return 0
+    except (UsageError, OutputError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    execute(plan)
-    return 0
+    except OSError as e:
+        print(f"{PROG}: error: {_os_error(e)}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; nothing half-written was left behind", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _os_error(e: OSError) -> str:
+    """``'/path': No space left on device`` (the path and the system's reason)."""
+    where = e.filename if e.filename is not None else None
+    reason = e.strerror or str(e) or type(e).__name__
+    return f"{str(where)!r}: {reason}" if where is not None else reason
 
 
 if __name__ == "__main__":

@@ -30,15 +30,19 @@ timings in ``attrs`` (``attrs["complete"]`` is true only when every block is in)
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import hashlib
 import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from importlib import metadata
 from itertools import product
@@ -47,7 +51,9 @@ from typing import Any
 
 import numpy as np
 
+from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
 from rfpt_jax.params import ParameterPathError, as_arrays, get_path, replace_leaf
+from rfpt_jax.resources import available_memory
 from rfpt_jax.stability import DEFAULT_TOLERANCE, classify
 
 #: metric variables of a sweep result (float unless listed in ``BOOL_VARS``)
@@ -133,7 +139,14 @@ def _axis_values(name: str, spec: Any) -> np.ndarray:
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise SweepConfigError(f"{key}.{kind}: n must be a positive integer, got {n!r}")
         fn = np.linspace if kind == "linspace" else np.logspace
-        return fn(a, b, n)
+        with np.errstate(over="ignore"):
+            values = fn(a, b, n)
+        if not np.all(np.isfinite(values)) or (kind == "logspace" and not np.all(values > 0)):
+            raise SweepConfigError(
+                f"{key}.{kind}: {arg!r} gives values that are not finite positive numbers "
+                "(10**exponent overflows or underflows float64)"
+            )
+        return values
     raise SweepConfigError(f"{key}: unknown axis kind {kind!r} (values, linspace, logspace)")
 
 
@@ -302,19 +315,12 @@ def check_chunk(chunk: int, n_devices: int) -> None:
         raise SweepConfigError(f"--chunk: must be a positive integer, got {chunk}")
     if chunk < n_devices:
         raise SweepConfigError(f"--chunk {chunk} is smaller than the {n_devices} devices")
-    avail = _available_memory()
+    avail = available_memory()
     if avail is not None and chunk * BYTES_PER_POINT > avail:
         raise SweepConfigError(
             f"--chunk {chunk} needs about {chunk * BYTES_PER_POINT / 2**30:.1f} GiB, more than "
             f"the {avail / 2**30:.1f} GiB available; use a smaller --chunk"
         )
-
-
-def _available_memory() -> int | None:
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 # ------------------------------------------------------------------------------ compute
@@ -431,6 +437,11 @@ def var_names(error_names: Sequence[str], final_names: Sequence[str] = ()) -> li
 
 
 def _template(cfg: SweepConfig, exp, block: Sequence[int]):
+    """The result's layout as lazy (dask) arrays: writing it stores the coordinates and the
+    metadata only, so setup memory does not grow with the grid (one lazy chunk a variable: the
+    zarr chunks are the blocks, given by the encoding); unwritten chunks read as the fill
+    values (NaN, False, "")."""
+    import dask.array as da
     import xarray as xr
 
     dims = [a.name for a in cfg.axes]
@@ -438,11 +449,11 @@ def _template(cfg: SweepConfig, exp, block: Sequence[int]):
     data = {}
     for v in var_names(exp.error_names, exp.final_metric_names):
         if v in BOOL_VARS:
-            arr = np.zeros(cfg.shape, dtype=bool)
+            arr = da.zeros(cfg.shape, dtype=bool, chunks=-1)
         elif v == "stability":
-            arr = np.full(cfg.shape, "", dtype="<U17")
+            arr = da.full(cfg.shape, "", dtype="<U17", chunks=-1)
         else:
-            arr = np.full(cfg.shape, np.nan)
+            arr = da.full(cfg.shape, np.nan, chunks=-1)
         data[v] = (dims, arr)
     ds = xr.Dataset(data, coords=coords)
     encoding = {v: {"chunks": tuple(block)} for v in data}
@@ -473,12 +484,18 @@ def provenance() -> dict[str, Any]:
     }
 
 
+#: the directory of per-block done-markers inside a sweep's ``--out``, and its lock file
+MARKS = "blocks_done"
+LOCK = ".lock"
+
+
 @dataclass
 class SweepPlan:
     cfg: SweepConfig
     out: Path
     block: tuple[int, ...]
     blocks: list[tuple[slice, ...]]
+    _arrays: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
     @property
     def store(self) -> Path:
@@ -486,70 +503,263 @@ class SweepPlan:
 
     @property
     def marks(self) -> Path:
-        return self.out / "blocks_done"
+        return self.out / MARKS
+
+    def mark(self, sl: tuple[slice, ...]) -> Path:
+        return self.marks / block_id(sl)
 
     def done(self, sl: tuple[slice, ...]) -> bool:
-        return (self.marks / block_id(sl)).exists()
+        return self.mark(sl).exists()
 
     def pending(self) -> Iterator[tuple[slice, ...]]:
         return (sl for sl in self.blocks if not self.done(sl))
 
+    def arrays(self) -> dict[str, Any]:
+        """The store's result arrays, opened once per plan for writing blocks (zarr's own
+        region writes: an xarray region write re-reads the metadata of every variable and
+        cost 4-8x as much per block)."""
+        if self._arrays is None:
+            group = _open_group(self.store, mode="r+")
+            self._arrays = {v: group[v] for v in _result_vars(self.cfg)}
+        return self._arrays
 
-def prepare(cfg: SweepConfig, out: str | os.PathLike, chunk: int) -> SweepPlan:
-    """Create (or reopen for resuming) the result store of a sweep."""
+
+def _reason(e: BaseException) -> str:
+    text = str(e).splitlines()[0] if str(e) else ""
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def _result_vars(cfg: SweepConfig) -> list[str]:
+    from rfpt_jax.experiments import EXPERIMENTS
+
+    exp = EXPERIMENTS[cfg.experiment]
+    return var_names(exp.error_names, exp.final_metric_names)
+
+
+def block_record(group, names: Sequence[str], sl: tuple[slice, ...]) -> dict[str, Any]:
+    """What a block's done-marker records of its data as stored: the number of points, how
+    many have a finite primary RMS and a class, and a SHA-256 of every variable's bytes."""
+    h = hashlib.sha256()
+    arrays = {}
+    for v in names:
+        arr = np.ascontiguousarray(group[v][sl])
+        arrays[v] = arr
+        h.update(v.encode())
+        h.update(arr.dtype.str.encode())
+        h.update(arr.tobytes())
+    primary = next(v for v in names if v.startswith("rms_"))
+    classes, counts = np.unique(arrays["stability"], return_counts=True)
+    return {
+        "points": int(arrays[primary].size),
+        "finite_rms": int(np.isfinite(arrays[primary]).sum()),
+        "classified": int((arrays["stability"] != "").sum()),
+        "classes": {str(c): int(n) for c, n in zip(classes, counts, strict=True)},
+        "sha256": h.hexdigest(),
+    }
+
+
+def class_counts(plan: SweepPlan) -> dict[str, int]:
+    """Points per stability class of a finished sweep, summed from the block markers (which
+    were verified against the data), so a 10⁷-point result is never loaded to count it."""
+    total: dict[str, int] = {}
+    for sl in plan.blocks:
+        for c, n in json.loads(plan.mark(sl).read_text())["classes"].items():
+            total[c] = total.get(c, 0) + n
+    return dict(sorted(total.items()))
+
+
+def _open_group(store: Path, mode: str = "r"):
+    import zarr
+
+    return zarr.open_group(str(store), mode=mode)
+
+
+def verify_block(plan: SweepPlan, group, names: Sequence[str], sl: tuple[slice, ...]) -> bool:
+    """True if the block's marker matches the data that is in the store now (a deleted or
+    corrupt chunk, or a marker without data, is False)."""
+    try:
+        recorded = json.loads(plan.mark(sl).read_text())
+        return block_record(group, names, sl) == recorded
+    except Exception:  # unreadable marker or chunk (blosc, zarr, OS): not done
+        return False
+
+
+def _store_ok(plan: SweepPlan, names: Sequence[str]) -> bool:
+    """The store opens and has every result variable with the grid's shape and blocks."""
+    try:
+        g = _open_group(plan.store)
+        return all(
+            tuple(g[v].shape) == plan.cfg.shape and tuple(g[v].chunks) == plan.block for v in names
+        )
+    except Exception:  # a missing or bogus store, whatever zarr raises
+        return False
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+@contextmanager
+def sweep_directory(
+    out: str | os.PathLike, *, force: bool = False, protect: Sequence[str | os.PathLike] = ()
+) -> Iterator[Path]:
+    """Hold ``out`` for one sweep: check it (see :func:`rfpt_jax.outputs.check_target`),
+    create it with its marker, and lock it against a second sweep (``flock`` on ``out/.lock``,
+    released when this process ends, even by ``kill -9``).  With ``force`` whatever ``out``
+    held is discarded first."""
+    target = check_target(out, "sweep", force=force, protect=protect)
+    target.mkdir(parents=True, exist_ok=True)
+    if marker_command(target) != "sweep":  # first, so a kill from here on leaves it ours
+        write_marker(target, "sweep")
+    with open(target / LOCK, "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.seek(0)
+            holder = lock.read().strip() or "unknown"
+            raise SweepConfigError(
+                f"--out {str(out)!r} is in use by another sweep (pid {holder}); wait for it to "
+                "finish or choose another DIR"
+            ) from None
+        lock.seek(0)
+        lock.truncate()
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        if force:
+            for child in target.iterdir():
+                if child.name not in (LOCK, MARKER):
+                    _remove(child)
+        yield target
+
+
+def prepare(
+    cfg: SweepConfig,
+    out: str | os.PathLike,
+    chunk: int,
+    *,
+    log: Callable[[str], None] | None = None,
+) -> SweepPlan:
+    """Create, or reopen and verify for resuming, the result store of a sweep in ``out``
+    (which :func:`sweep_directory` holds).
+
+    Setup can itself be resumed: ``sweep.json`` (the sweep's identity) is written first, the
+    store is built under a temporary name and renamed into place, and a store that is missing
+    or does not open is built again with every block pending.  Every block marked done is read
+    back and checked against its marker; a missing or corrupt block is recomputed, and the
+    store is marked incomplete until it is.
+    """
+    log = log or (lambda line: None)
     from rfpt_jax.experiments import EXPERIMENTS
 
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     block = block_shape(cfg.shape, chunk)
     plan = SweepPlan(cfg, out, block, blocks(cfg.shape, block))
+    names = _result_vars(cfg)
     meta_path = out / "sweep.json"
     meta = {"digest": cfg.digest(), "block": list(block), "config": cfg.source}
+    for stale in out.glob("results.zarr.tmp-*"):  # an interrupted store build (we hold the lock)
+        _remove(stale)
     if meta_path.exists():
-        old = json.loads(meta_path.read_text())
+        try:
+            old = json.loads(meta_path.read_text())
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+        except (ValueError, OSError) as e:
+            raise SweepConfigError(
+                f"{str(meta_path)!r} is corrupt ({_reason(e)}); pass --force to discard this "
+                "sweep and start afresh"
+            ) from None
         if old.get("digest") != meta["digest"]:
-            raise SweepConfigError(f"--out {str(out)!r} holds a different sweep; choose a new DIR")
+            raise SweepConfigError(
+                f"--out {str(out)!r} holds a different sweep; choose a new DIR or pass --force"
+            )
         if old.get("block") != meta["block"]:
             raise SweepConfigError(
                 f"--out {str(out)!r} was started with blocks of {old.get('block')}; resume it "
                 f"with the same --chunk"
             )
-        if plan.store.exists():
-            return plan
-    elif out.exists() and any(out.iterdir()):
-        raise SweepConfigError(f"--out {str(out)!r} exists and is not a sweep directory")
-    out.mkdir(parents=True, exist_ok=True)
-    plan.marks.mkdir(exist_ok=True)
-    exp = EXPERIMENTS[cfg.experiment]
-    ds, encoding = _template(cfg, exp, block)
-    ds.attrs.update(
-        {
-            "complete": False,
-            "experiment": cfg.experiment,
-            "controller": cfg.controller,
-            "config": json.dumps(cfg.source, default=str),
-            "tolerance": cfg.tolerance,
-            "window": list(cfg.window),
-            "horizon": cfg.horizon,
-            "dt_cycle": cfg.dt_cycle,
-            **provenance(),
-        }
-    )
-    # zarr format 2: fixed-width strings and consolidated metadata are part of its spec
-    ds.to_zarr(plan.store, mode="w", encoding=encoding, consolidated=True, zarr_format=2)
-    meta_path.write_text(json.dumps(meta, indent=2, default=str))
+    else:  # new, or setup was interrupted before it named the sweep: nothing here to keep
+        for leftover in (plan.store, plan.marks):
+            _remove(leftover)
+        write_json(meta_path, meta)
+    fresh = not _store_ok(plan, names)
+    if fresh:
+        if plan.marks.is_dir() and any(plan.marks.iterdir()):
+            log(f"{str(plan.store)!r} is missing or unreadable: recomputing all blocks")
+        _remove(plan.store)
+        _remove(plan.marks)
+        exp = EXPERIMENTS[cfg.experiment]
+        ds, encoding = _template(cfg, exp, block)
+        ds.attrs.update(
+            {
+                "complete": False,
+                "experiment": cfg.experiment,
+                "controller": cfg.controller,
+                "config": json.dumps(cfg.source, default=str),
+                "tolerance": cfg.tolerance,
+                "window": list(cfg.window),
+                "horizon": cfg.horizon,
+                "dt_cycle": cfg.dt_cycle,
+                **provenance(),
+            }
+        )
+        tmp = out / f"results.zarr.tmp-{os.getpid()}"
+        # zarr format 2: fixed-width strings and consolidated metadata are part of its spec
+        ds.to_zarr(tmp, mode="w", encoding=encoding, consolidated=True, zarr_format=2,
+                   compute=False)  # fmt: skip
+        os.replace(tmp, plan.store)
+    if not plan.marks.is_dir():
+        if not fresh:  # the data may be there, but nothing vouches for it
+            log(f"{str(plan.marks)!r} is missing: recomputing every block")
+            _set_attrs(plan, {"complete": False})
+        plan.marks.mkdir()
+    group = _open_group(plan.store)
+    marked = [sl for sl in plan.blocks if plan.done(sl)]
+    bad = [sl for sl in marked if not verify_block(plan, group, names, sl)]
+    for sl in bad:
+        plan.mark(sl).unlink(missing_ok=True)
+    if bad:
+        log(
+            f"{len(bad)} of {len(marked)} finished block(s) are missing or corrupt in "
+            f"{str(plan.store)!r}: recomputing them"
+        )
+        if group.attrs.get("complete", False):
+            _set_attrs(plan, {"complete": False})
     return plan
 
 
-def write_block(plan: SweepPlan, sl: tuple[slice, ...], arrays: Mapping[str, np.ndarray]) -> None:
-    """Write one block's region of the store, then mark it done."""
-    import xarray as xr
+def read_attrs(plan: SweepPlan) -> dict[str, Any]:
+    """The result store's attributes (config, provenance, ``complete``, ``timings``)."""
+    return dict(_open_group(plan.store).attrs)
 
+
+def _set_attrs(plan: SweepPlan, attrs: Mapping[str, Any]) -> None:
+    import zarr
+
+    group = _open_group(plan.store, mode="r+")
+    group.attrs.update(dict(attrs))
+    zarr.consolidate_metadata(str(plan.store))
+
+
+def write_block(plan: SweepPlan, sl: tuple[slice, ...], arrays: Mapping[str, np.ndarray]) -> None:
+    """Write one block's region of the store, read it back, and mark it done with a record of
+    what was read (see :func:`block_record`)."""
     shape = tuple(s.stop - s.start for s in sl)
     n = math.prod(shape)
-    dims = [a.name for a in plan.cfg.axes]
-    ds = xr.Dataset({k: (dims, np.asarray(v)[:n].reshape(shape)) for k, v in arrays.items()})
-    ds.to_zarr(plan.store, region=dict(zip(dims, sl, strict=True)), consolidated=False)
-    (plan.marks / block_id(sl)).touch()
+    stored = plan.arrays()
+    data = {k: np.asarray(v)[:n].reshape(shape) for k, v in arrays.items()}
+    for k, v in data.items():
+        stored[k][sl] = v
+    for k, v in data.items():
+        back = stored[k][sl]
+        if not np.array_equal(back, v, equal_nan=back.dtype.kind == "f"):
+            raise OSError(errno.EIO, f"block {block_id(sl)} of {k} did not read back as written",
+                          str(plan.store))  # fmt: skip
+    write_json(plan.mark(sl), block_record(stored, list(stored), sl))
 
 
 def compute_block(plan: SweepPlan, sl: tuple[slice, ...], fn: Callable, size: int) -> None:
@@ -566,14 +776,14 @@ def compute_block(plan: SweepPlan, sl: tuple[slice, ...], fn: Callable, size: in
 
 
 def finalize(plan: SweepPlan, timings: Mapping[str, Any]) -> None:
-    """Record timings and mark the store complete once every block is in."""
-    import zarr
-
+    """Mark the store complete once every block is in (each was verified when it was written
+    or when the sweep resumed).  A re-run that computed nothing keeps the earlier timings."""
     if any(True for _ in plan.pending()):
         return
-    group = zarr.open_group(str(plan.store), mode="r+")
-    group.attrs.update({"complete": True, "timings": json.dumps(dict(timings))})
-    zarr.consolidate_metadata(str(plan.store))
+    attrs: dict[str, Any] = {"complete": True}
+    if timings.get("points_computed", 0) or "timings" not in _open_group(plan.store).attrs:
+        attrs["timings"] = json.dumps(dict(timings))
+    _set_attrs(plan, attrs)
 
 
 def padded_size(block: Sequence[int], n_devices: int) -> int:
@@ -588,15 +798,23 @@ def run_sweep(
     chunk: int = 4096,
     devices: Sequence[Any] | None = None,
     progress: Callable[[int, int, float], None] | None = None,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
 ) -> SweepPlan:
     """Run (or resume) a sweep in this process; returns the plan (``plan.store`` is the result).
 
     ``devices``: shard each batch over these (default: one device).  ``progress(done, total,
-    seconds)`` is called after every block.
+    seconds)`` is called after every block; ``log(line)`` gets warnings (blocks recomputed).
+    ``force``: discard whatever ``out`` holds first.
     """
     n_dev = 1 if devices is None else len(devices)
     check_chunk(chunk, n_dev)
-    plan = prepare(cfg, out, chunk)
+    with sweep_directory(out, force=force):
+        return _run_local(cfg, prepare(cfg, out, chunk, log=log), devices, progress)
+
+
+def _run_local(cfg, plan, devices, progress) -> SweepPlan:
+    n_dev = 1 if devices is None else len(devices)
     size = padded_size(plan.block, n_dev)
     todo = list(plan.pending())
     t0 = time.perf_counter()
@@ -660,6 +878,8 @@ def run_sweep_dask(
     *,
     chunk: int = 4096,
     progress: Callable[[int, int, float], None] | None = None,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
 ) -> SweepPlan:
     """Run (or resume) a sweep with each block a task on a Dask ``distributed`` cluster.
 
@@ -667,10 +887,14 @@ def run_sweep_dask(
     chunks, so writes never overlap); the client only plans, waits and finalizes.  Workers
     must see ``out`` (a shared filesystem).
     """
+    check_chunk(chunk, 1)
+    with sweep_directory(out, force=force):
+        return _run_dask(cfg, prepare(cfg, out, chunk, log=log), client, progress)
+
+
+def _run_dask(cfg, plan, client, progress) -> SweepPlan:
     from distributed import as_completed
 
-    check_chunk(chunk, 1)
-    plan = prepare(cfg, out, chunk)
     todo = list(plan.pending())
     t0 = time.perf_counter()
     futures = [

@@ -139,10 +139,29 @@ def write_report(directory: str | Path) -> Path:
     store = directory / "results.zarr"
     if not store.exists():
         raise ReportError(f"{str(directory)!r} holds no sweep (no results.zarr)")
-    ds = xr.open_zarr(store).load()
+    try:
+        ds = xr.open_zarr(store).load()
+        for key in ("experiment", "controller", "window", "config", "horizon", "tolerance"):
+            if key not in ds.attrs:
+                raise KeyError(f"attribute {key!r} missing")
+        if "stability" not in ds or not any(v.startswith("rms_") for v in ds.data_vars):
+            raise KeyError("no stability or rms_ variable")
+    except Exception as e:  # a bogus store: whatever zarr, blosc or xarray raise
+        text = str(e).splitlines()[0] if str(e) else ""
+        raise ReportError(
+            f"{str(store)!r} is not a readable sweep result ({type(e).__name__}"
+            f"{': ' + text if text else ''}); re-run `rfpt sweep` with the same --out to "
+            "recompute what is damaged"
+        ) from None
     if not ds.attrs.get("complete", False):
         raise ReportError(
             f"the sweep in {str(directory)!r} is incomplete; re-run `rfpt sweep` to finish it"
+        )
+    missing = int((ds.stability.values == "").sum())
+    if missing:
+        raise ReportError(
+            f"{missing} of {ds.stability.size} points in {str(store)!r} have no stability class "
+            "(the store was damaged); re-run `rfpt sweep` with the same --out to recompute them"
         )
     from rfpt_jax.experiments import EXPERIMENTS
 

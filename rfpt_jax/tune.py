@@ -289,6 +289,9 @@ def _param_spec(exp, controller, base, name: str, spec: Any) -> ParamSpec:
             if not vector:
                 raise TuneConfigError(f"{where}.size: {path} is a number, not a list")
             size = _int(size, f"{where}.size", 2)
+        flat = raw if isinstance(raw, list) else [raw]
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in flat):
+            raise TuneConfigError(f"{where}.init: {raw!r} is not a number or list of numbers")
         try:
             arr = np.asarray(raw, dtype=float)
         except (TypeError, ValueError):

@@ -145,12 +145,20 @@ def test_controllers_subset_and_settings(tmp_path, capsys):
 
 
 def test_existing_output_is_replaced(tmp_path):
+    """An earlier run's output (recognised by its marker) is replaced; a directory of the
+    user's is refused, and replaced only with --force."""
     out = tmp_path / "out"
     out.mkdir()
     (out / "stale.txt").write_text("old")
-    assert cli.main(["run", EXP, "--out", str(out), *SHORT, "--controllers", "C3"]) == 0
+    argv = ["run", EXP, "--out", str(out), *SHORT, "--controllers", "C3"]
+    assert cli.main(argv) == 2
+    assert (out / "stale.txt").read_text() == "old"
+    assert cli.main([*argv, "--force"]) == 0
     assert not (out / "stale.txt").exists()
     assert (out / "summary.json").exists()
+    (out / "summary.json").write_text("{}")
+    assert cli.main(argv) == 0  # its own earlier output: replaced without --force
+    assert json.loads((out / "summary.json").read_text())["controllers"]
     assert sorted(os.listdir(tmp_path)) == ["out"]
 
 

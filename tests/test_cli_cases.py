@@ -128,6 +128,7 @@ def test_ch6_still_writes_exactly_its_two_figures(tmp_path):
     argv += ["--set", "sim.window_start=0"]
     assert cli.main(argv) == 0
     assert sorted(os.listdir(out)) == [
+        ".rfpt-output.json",  # the marker that lets a later run replace this output
         "ch6-duffing.png",
         "ch6-duffing_response.png",
         "summary.json",

@@ -31,6 +31,10 @@ from rfpt_jax.controllers import Controller
 from rfpt_jax.loop import FixedStep, SimResult, simulate
 from rfpt_jax.plant import AbstractPlant
 
+#: the most cycles one trajectory may run (1e8 cycles are about 10 minutes of one jitted
+#: trajectory on one CPU core); a longer horizon or a tinier cycle is almost always a typo
+MAX_CYCLES = 10**8
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -59,6 +63,12 @@ class Settings:
             raise ValueError(f"window_start must be a non-negative number, got {self.window_start}")
         if self.substeps < 1 or self.save_every < 1:
             raise ValueError("substeps and save_every must be positive integers")
+        if self.horizon / self.dt_cycle > MAX_CYCLES:
+            raise ValueError(
+                f"horizon {self.horizon:g} s at dt_cycle {self.dt_cycle:g} s is "
+                f"{self.horizon / self.dt_cycle:.3g} cycles, more than the limit of "
+                f"{MAX_CYCLES:.0e} per trajectory"
+            )
         if self.n_cycles < 1:
             raise ValueError(
                 f"horizon {self.horizon} s is shorter than one cycle ({self.dt_cycle} s)"
@@ -66,6 +76,10 @@ class Settings:
         if abs(self.n_cycles * self.dt_cycle - self.horizon) > 1e-9 * self.horizon:
             raise ValueError(
                 f"horizon {self.horizon} s is not a whole number of cycles of {self.dt_cycle} s"
+            )
+        if self.n_cycles % self.save_every:
+            raise ValueError(
+                f"save_every {self.save_every} does not divide the {self.n_cycles} cycles"
             )
         if self.window_start >= self.horizon:
             raise ValueError(
