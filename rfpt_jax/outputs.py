@@ -17,8 +17,9 @@ rfpt_jax.braking_runs run``) goes through this module:
   first and deleted after.  Temporaries of the same target left by a process that no longer
   runs (killed with ``-9``) are removed, and an ``OUT.old-*`` whose replacement never arrived
   is put back.  The new directory has the mode ``mkdir`` gives (the user's umask), not 0700.
-* :func:`write_json` writes strict JSON (non-finite floats as ``null``), through a temporary
-  file and a rename.
+* :func:`atomic_file` gives one file the same guarantee (``rfpt report``'s figures and page,
+  sweep markers); :func:`write_json` writes strict JSON (non-finite floats as ``null``) through
+  it.
 """
 
 from __future__ import annotations
@@ -54,17 +55,25 @@ def finite_or_none(tree: Any) -> Any:
     return tree
 
 
-def write_json(path: str | os.PathLike, data: Any) -> None:
-    """``data`` as indented strict JSON (non-finite floats as ``null``), written atomically."""
+@contextmanager
+def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary name beside ``path`` to write; it becomes ``path`` on success and is
+    removed on any failure, so ``path`` is never half-written."""
     path = Path(path)
-    text = json.dumps(finite_or_none(data), indent=2, allow_nan=False) + "\n"
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
     try:
-        tmp.write_text(text)
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_json(path: str | os.PathLike, data: Any) -> None:
+    """``data`` as indented strict JSON (non-finite floats as ``null``), written atomically."""
+    text = json.dumps(finite_or_none(data), indent=2, allow_nan=False) + "\n"
+    with atomic_file(path) as tmp:
+        tmp.write_text(text)
 
 
 def marker_command(directory: Path) -> str | None:

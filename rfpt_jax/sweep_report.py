@@ -24,6 +24,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from rfpt_jax.outputs import atomic_file  # noqa: E402
 from rfpt_jax.stability import CLASSES  # noqa: E402
 
 CLASS_COLORS = {
@@ -127,7 +128,8 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
         if boundary:
             fig.legend(handles=boundary, loc="outside lower center", fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=11)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    with atomic_file(path) as tmp:  # a killed report leaves no half-written figure
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -212,5 +214,6 @@ versions: {html.escape(json.dumps(ds.attrs.get("versions", {})))}</pre>
 </body></html>
 """
     index = directory / "index.html"
-    index.write_text(page)
+    with atomic_file(index) as tmp:
+        tmp.write_text(page)
     return index

@@ -194,6 +194,18 @@ def test_stale_temporaries_are_cleaned_and_an_orphaned_old_output_restored(tmp_p
     alive.rmdir()
 
 
+def test_a_file_that_fails_half_way_leaves_the_old_one(tmp_path):
+    f = tmp_path / "index.html"
+    f.write_text("old page")
+    with pytest.raises(OSError), outputs.atomic_file(f) as tmp:
+        tmp.write_text("half a new pa")
+        raise OSError(28, "No space left on device")
+    assert f.read_text() == "old page"
+    assert os.listdir(tmp_path) == ["index.html"]
+    outputs.write_json(f, {"x": float("nan")})
+    assert json.loads(f.read_text()) == {"x": None}
+
+
 def test_killed_while_writing_leaves_nothing_under_the_final_name(tmp_path):
     prelude = """
         import os, signal
