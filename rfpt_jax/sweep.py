@@ -720,15 +720,15 @@ def prepare(
     group = _open_group(plan.store)
     marked = [sl for sl in plan.blocks if plan.done(sl)]
     bad = [sl for sl in marked if not verify_block(plan, group, names, sl)]
-    for sl in bad:
-        plan.mark(sl).unlink(missing_ok=True)
     if bad:
         log(
             f"{len(bad)} of {len(marked)} finished block(s) are missing or corrupt in "
             f"{str(plan.store)!r}: recomputing them"
         )
-        if group.attrs.get("complete", False):
-            _set_attrs(plan, {"complete": False})
+        if group.attrs.get("complete", False):  # before the markers go: never complete
+            _set_attrs(plan, {"complete": False})  # while a block is missing
+    for sl in bad:
+        plan.mark(sl).unlink(missing_ok=True)
     return plan
 
 
