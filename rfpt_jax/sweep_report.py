@@ -24,6 +24,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from rfpt_jax.outputs import atomic_file  # noqa: E402
 from rfpt_jax.stability import CLASSES  # noqa: E402
 
 CLASS_COLORS = {
@@ -129,7 +130,8 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
         if boundary:
             fig.legend(handles=boundary, loc="outside lower center", fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=11)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    with atomic_file(path) as tmp:  # a killed report leaves no half-written figure
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -141,10 +143,29 @@ def write_report(directory: str | Path) -> Path:
     store = directory / "results.zarr"
     if not store.exists():
         raise ReportError(f"{str(directory)!r} holds no sweep (no results.zarr)")
-    ds = xr.open_zarr(store).load()
+    try:
+        ds = xr.open_zarr(store).load()
+        for key in ("experiment", "controller", "window", "config", "horizon", "tolerance"):
+            if key not in ds.attrs:
+                raise KeyError(f"attribute {key!r} missing")
+        if "stability" not in ds or not any(v.startswith("rms_") for v in ds.data_vars):
+            raise KeyError("no stability or rms_ variable")
+    except Exception as e:  # a bogus store: whatever zarr, blosc or xarray raise
+        text = str(e).splitlines()[0] if str(e) else ""
+        raise ReportError(
+            f"{str(store)!r} is not a readable sweep result ({type(e).__name__}"
+            f"{': ' + text if text else ''}); re-run `rfpt sweep` with the same --out to "
+            "recompute what is damaged"
+        ) from None
     if not ds.attrs.get("complete", False):
         raise ReportError(
             f"the sweep in {str(directory)!r} is incomplete; re-run `rfpt sweep` to finish it"
+        )
+    missing = int((ds.stability.values == "").sum())
+    if missing:
+        raise ReportError(
+            f"{missing} of {ds.stability.size} points in {str(store)!r} have no stability class "
+            "(the store was damaged); re-run `rfpt sweep` with the same --out to recompute them"
         )
     from rfpt_jax.experiments import EXPERIMENTS
 
@@ -195,5 +216,6 @@ versions: {html.escape(json.dumps(ds.attrs.get("versions", {})))}</pre>
 </body></html>
 """
     index = directory / "index.html"
-    index.write_text(page)
+    with atomic_file(index) as tmp:
+        tmp.write_text(page)
     return index
