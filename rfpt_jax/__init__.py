@@ -13,13 +13,19 @@ RFPT's large ``K`` and small ``A`` cancel catastrophically in float32.
 * controller builders: :func:`inverse_dynamics`, :func:`response_rfpt`, :func:`force_rfpt`,
   :func:`fixed_point_mrac`, :func:`recalculated`, and :func:`sensed` (noisy sensors);
 * experiments: :class:`Experiment`, :class:`Settings`, :class:`Case`, :class:`Claim`,
-  :func:`get` (by name or reference), :func:`register`.
+  :func:`get` (by name or reference), :func:`register`;
+* the jobs: :func:`run_experiment` (``rfpt run``), :func:`run_sweep` (``rfpt sweep``),
+  :func:`tune` (``rfpt tune``; the subpackage :mod:`rfpt_jax.tune`, which is callable).
+
+See ``docs/api.md``.
 """
 
 import jax
 
 jax.config.update("jax_enable_x64", True)  # before any array exists, in any import order
 
+from rfpt_jax import tune as tune
+from rfpt_jax.config import ConfigError as ConfigError
 from rfpt_jax.controllers import ControlInfo as ControlInfo
 from rfpt_jax.controllers import Controller as Controller
 from rfpt_jax.controllers import Measurement as Measurement
@@ -35,6 +41,7 @@ from rfpt_jax.experiments.base import Settings as Settings
 from rfpt_jax.experiments.registry import ExperimentError as ExperimentError
 from rfpt_jax.experiments.registry import get as get
 from rfpt_jax.experiments.registry import register as register
+from rfpt_jax.experiments.runner import run_experiment as run_experiment
 from rfpt_jax.kinematic import Law as Law
 from rfpt_jax.kinematic import Tracking as Tracking
 from rfpt_jax.kinematic import p as p
@@ -63,6 +70,7 @@ from rfpt_jax.sensing import differencing as differencing
 from rfpt_jax.sensing import exact as exact
 from rfpt_jax.sensing import sensed as sensed
 from rfpt_jax.signals import ShapeError as ShapeError
+from rfpt_jax.sweep import run_sweep as run_sweep
 from rfpt_jax.tuning import tuned as tuned
 from rfpt_jax.vs import stabilized as stabilized
 

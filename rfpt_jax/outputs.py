@@ -1,7 +1,7 @@
 """Writing outputs without losing anything: guarded output directories and strict JSON.
 
 Every command that writes a directory (``rfpt run``, ``rfpt tune``, ``rfpt sweep``, ``python -m
-rfpt_jax.braking_runs run``) goes through this module:
+rfpt_jax.experiments.ch12_abs.runs run``) goes through this module:
 
 * :func:`check_target` validates ``--out`` *before* any computing.  It refuses, with one
   :class:`OutputError` line, an empty path, the current directory or one of its parents, the
@@ -32,6 +32,7 @@ import secrets
 import shutil
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -92,8 +93,6 @@ def marker_command(directory: Path) -> str | None:
 
 
 def write_marker(directory: Path, command: str) -> None:
-    from importlib import metadata
-
     try:
         version = metadata.version("rfpt_jax")
     except metadata.PackageNotFoundError:  # pragma: no cover - source tree without install

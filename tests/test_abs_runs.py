@@ -158,7 +158,8 @@ def test_generic_loop_runs_the_experiment():
 
 def test_generic_sweep_stores_stopping_distance(tmp_path):
     # `rfpt sweep` on ch12 records the experiment's final-state metrics and reports them
-    from rfpt_jax import sweep, sweep_report
+    from rfpt_jax import sweep
+    from rfpt_jax.sweep import report as sweep_report
 
     cfg = sweep.parse_config(
         {

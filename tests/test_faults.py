@@ -26,6 +26,7 @@ import pytest
 import xarray as xr
 
 from rfpt_jax import cli, outputs, sweep
+from rfpt_jax.experiments import runner
 from rfpt_jax.outputs import MARKER
 
 EXP = "ch6-duffing"
@@ -437,7 +438,7 @@ def test_kill_9_then_resume_gives_the_undisturbed_result(reference, tmp_path, wh
     cfg = _write(tmp_path / "s.toml", SWEEP)
     prelude = f"""
         import os, signal
-        from rfpt_jax import sweep
+        from rfpt_jax.sweep import run as sweep  # where the blocks are computed
         def kill(*a, **k):
             os.kill(os.getpid(), signal.SIGKILL)
         {patch}
@@ -455,7 +456,7 @@ def test_kill_9_then_resume_gives_the_undisturbed_result(reference, tmp_path, wh
 def test_ctrl_c_during_a_sweep_then_resume(reference, tmp_path):
     prelude = """
         import os, signal
-        from rfpt_jax import sweep
+        from rfpt_jax.sweep import run as sweep  # where the blocks are computed
         _f = sweep.compute_block
         def compute(plan, sl, *a, _n=[0]):
             _n[0] += 1
@@ -535,14 +536,14 @@ def test_run_sizes_are_checked_before_work(tmp_path, capsys, argv, needle):
 
 
 def test_run_that_cannot_fit_in_memory_names_the_sizes(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(cli, "available_memory", lambda: 2**30)
+    monkeypatch.setattr(runner, "available_memory", lambda: 2**30)  # the run's size check
     # 6 controllers x 2e6 samples x 200 B x 3 copies = 7.2 GB > half of 1 GiB
     assert cli.main(["run", EXP, "--horizon", "2000", "--out", str(tmp_path / "o")]) == 2
     err = _err(capsys)
     assert "GiB of trajectories in memory" in err and "1.0 GiB available" in err
     assert "--save-every" in err
-    monkeypatch.setattr(cli, "free_disk", lambda path: 1000)
-    monkeypatch.setattr(cli, "available_memory", lambda: 2**40)
+    monkeypatch.setattr(runner, "free_disk", lambda path: 1000)
+    monkeypatch.setattr(runner, "available_memory", lambda: 2**40)
     assert cli.main(["run", EXP, *SHORT, "--out", str(tmp_path / "o")]) == 2
     assert "trajectories.npz would take" in _err(capsys)
     assert os.listdir(tmp_path) == []

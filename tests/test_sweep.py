@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from rfpt_jax import cli, sweep, sweep_report
+from rfpt_jax import cli, sweep
 from rfpt_jax.experiments import get
 from rfpt_jax.experiments.base import simulate_controller
 from rfpt_jax.params import set_path
 from rfpt_jax.stability import classify
+from rfpt_jax.sweep import report as sweep_report
 
 EXP = get("ch6-duffing")
 

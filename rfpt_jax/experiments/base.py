@@ -17,6 +17,7 @@ key is ``C`` without cases and ``C/case`` with them (figure rows, ``trajectories
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -498,6 +499,12 @@ def planned_runs(
     return [
         (c, name) for name in names for c in exp.case_controllers(exp.case(name)) if c in chosen
     ]
+
+
+def case_settings(exp: Experiment, settings: Settings, case: str | None) -> Settings:
+    """The settings of one run: ``settings``, with the case's setting overrides if any."""
+    over = {} if case is None else dict(exp.case(case).settings)
+    return dataclasses.replace(settings, **over) if over else settings
 
 
 def run_params(exp: Experiment, params: Mapping[str, Any], case: str | None) -> dict[str, Any]:

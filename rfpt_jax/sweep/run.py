@@ -1,20 +1,6 @@
-"""Batch sweeps: ``jit(vmap(simulate))`` over a parameter grid, in blocks, into zarr.
+"""Running a sweep: ``jit(vmap(simulate))`` over a parameter grid, in blocks, into zarr.
 
-A sweep config (TOML, see ``sweeps/``)::
-
-    experiment = "ch6-duffing"
-    controller = "C6"
-    horizon = 20.0              # optional, seconds (default: the experiment's)
-    window = [5.0, 20.0]        # optional, metric window (default: [window_start, horizon])
-    tolerance = 1e-3            # optional, rms of the primary error that counts as converged
-    dt_cycle = 1e-3             # optional; substeps = 2 likewise
-    [grid]                      # any parameter path; the product of the axes is swept
-    "rfpt.A" = { logspace = [-4, 0, 33] }
-    "rfpt.K" = { values = [-1e4, -1e3, -1e2, -1e1] }
-    "kinematic.Lambda" = { linspace = [1.0, 10.0, 4] }
-
-``rfpt.A``/``rfpt.B``/``rfpt.K`` name the swept controller's own transform (``rfpt.G2.A`` for
-C6); full paths work too.
+The config (experiment, controller, grid, tolerance) is :mod:`rfpt_jax.sweep.config`.
 
 The grid is cut into rectangular *blocks* (trailing axes whole, at most ``chunk`` points):
 each block is one padded batch of the same shape, so the simulation compiles once, and one
@@ -40,21 +26,29 @@ import platform
 import shutil
 import subprocess
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from importlib import metadata
 from itertools import product
 from pathlib import Path
 from typing import Any
 
+import dask.array as da
+import jax
+import jax.numpy as jnp
 import numpy as np
+import xarray as xr
+import zarr
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from rfpt_jax.config import DEFAULTS
+from rfpt_jax.experiments.base import run_loop
 from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
-from rfpt_jax.params import ParameterPathError, as_arrays, get_path, replace_leaf
+from rfpt_jax.params import as_arrays, replace_leaf
 from rfpt_jax.resources import available_memory
-from rfpt_jax.stability import DEFAULT_TOLERANCE, classify
+from rfpt_jax.stability import classify
+from rfpt_jax.sweep.config import SweepConfig, SweepConfigError, load_config
 
 #: metric variables of a sweep result (float unless listed in ``BOOL_VARS``)
 FLOAT_VARS = (
@@ -69,217 +63,6 @@ BOOL_VARS = ("diverged", "solver_failed", "contractive")
 MAX_POINTS = 10**9
 #: generous per-point working set of a metrics-only batch member (state, solver stages, carry)
 BYTES_PER_POINT = 64 * 1024
-
-
-class SweepConfigError(ValueError):
-    """A sweep config or option that cannot run; the message names the key."""
-
-
-@dataclass(frozen=True)
-class Axis:
-    name: str  # as written in the config: the result's dimension name
-    path: str  # the full parameter path it sets
-    values: np.ndarray
-
-
-@dataclass(frozen=True)
-class SweepConfig:
-    experiment: str
-    controller: str
-    axes: tuple[Axis, ...]
-    horizon: float
-    window: tuple[float, float]
-    tolerance: float
-    dt_cycle: float
-    substeps: int
-    source: Mapping[str, Any] = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return tuple(len(a.values) for a in self.axes)
-
-    @property
-    def size(self) -> int:
-        return math.prod(self.shape)
-
-    def digest(self) -> str:
-        """Identity of the computation (a resumed sweep must match it)."""
-        text = json.dumps(self.source, sort_keys=True, default=str)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-# ------------------------------------------------------------------------------ config
-
-
-def _number(value: Any, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SweepConfigError(f"{key}: {value!r} is not a number")
-    if not math.isfinite(value):
-        raise SweepConfigError(f"{key}: {value!r} is not finite")
-    return float(value)
-
-
-def _axis_values(name: str, spec: Any) -> np.ndarray:
-    key = f"grid.{name!r}"
-    if not isinstance(spec, Mapping) or len(spec) != 1:
-        raise SweepConfigError(
-            f"{key}: expected exactly one of {{values = [...]}}, {{linspace = [start, stop, n]}}"
-            ", {logspace = [start_exp, stop_exp, n]}"
-        )
-    ((kind, arg),) = spec.items()
-    if kind == "values":
-        if not isinstance(arg, list) or not arg:
-            raise SweepConfigError(f"{key}.values: expected a non-empty list of numbers")
-        return np.asarray([_number(v, f"{key}.values") for v in arg], dtype=float)
-    if kind in ("linspace", "logspace"):
-        if not isinstance(arg, list) or len(arg) != 3:
-            raise SweepConfigError(f"{key}.{kind}: expected [start, stop, n]")
-        a, b = (_number(v, f"{key}.{kind} bounds") for v in arg[:2])
-        n = arg[2]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise SweepConfigError(f"{key}.{kind}: n must be a positive integer, got {n!r}")
-        fn = np.linspace if kind == "linspace" else np.logspace
-        with np.errstate(over="ignore"):
-            values = fn(a, b, n)
-        if not np.all(np.isfinite(values)) or (kind == "logspace" and not np.all(values > 0)):
-            raise SweepConfigError(
-                f"{key}.{kind}: {arg!r} gives values that are not finite positive numbers "
-                "(10**exponent overflows or underflows float64)"
-            )
-        return values
-    raise SweepConfigError(f"{key}: unknown axis kind {kind!r} (values, linspace, logspace)")
-
-
-def resolve_path(exp, controller: str, name: str) -> str:
-    """``rfpt.A`` -> ``rfpt.G2.A`` for a controller whose transform is G2; checks the path."""
-    parts = name.split(".")
-    if parts[0] == "rfpt" and len(parts) == 2:
-        key = exp.rfpt_key(controller)
-        if key is None:
-            raise SweepConfigError(
-                f"grid.{name!r}: controller {controller} has no RFPT transform to sweep"
-            )
-        name = f"rfpt.{key}.{parts[1]}"
-    try:
-        get_path(exp.params, name)
-    except ParameterPathError as e:
-        raise SweepConfigError(f"grid: {e}") from None
-    return name
-
-
-@dataclass(frozen=True)
-class RunSection:
-    """The part of a sweep or tune config that says what to simulate and for how long."""
-
-    experiment: str
-    controller: str
-    horizon: float
-    window: tuple[float, float]
-    dt_cycle: float
-    substeps: int
-
-
-def parse_run_section(
-    source: Mapping[str, Any], error: type[ValueError] = SweepConfigError
-) -> RunSection:
-    """``experiment``, ``controller``, ``horizon``, ``dt_cycle``, ``substeps``, ``window`` of a
-    config (defaults: the experiment's settings); problems raise ``error``."""
-    from rfpt_jax.experiments import EXPERIMENTS
-
-    name = source.get("experiment")
-    if name not in EXPERIMENTS:
-        raise error(
-            f"experiment: unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}"
-        )
-    exp = EXPERIMENTS[name]
-    controller = source.get("controller")
-    if controller not in exp.controllers:
-        raise error(
-            f"controller: unknown controller {controller!r} for {name}; "
-            f"known: {', '.join(exp.controllers)}"
-        )
-    s = exp.settings
-    try:
-        horizon = _number(source.get("horizon", s.horizon), "horizon")
-        dt = _number(source.get("dt_cycle", s.dt_cycle), "dt_cycle")
-    except SweepConfigError as e:
-        raise error(str(e)) from None
-    for key, value in (("horizon", horizon), ("dt_cycle", dt)):
-        if value <= 0:
-            raise error(f"{key}: must be positive, got {value}")
-    substeps = source.get("substeps", s.substeps)
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-        raise error(f"substeps: must be a positive integer, got {substeps!r}")
-    window = source.get("window", [min(s.window_start, horizon / 2), horizon])
-    if not isinstance(window, list) or len(window) != 2:
-        raise error("window: expected [start, end] in seconds")
-    try:
-        w0, w1 = (_number(v, "window") for v in window)
-    except SweepConfigError as e:
-        raise error(str(e)) from None
-    if not 0 <= w0 < w1 <= horizon:
-        raise error(f"window: need 0 <= start < end <= horizon, got [{w0}, {w1}]")
-    try:
-        replace(s, dt_cycle=dt, horizon=horizon, window_start=w0, substeps=substeps).validate()
-    except ValueError as e:
-        raise error(str(e)) from None
-    return RunSection(name, controller, horizon, (w0, w1), dt, substeps)
-
-
-def load_toml(path: str | os.PathLike, what: str, error: type[ValueError]) -> dict[str, Any]:
-    """A TOML file as a mapping; a missing or malformed file raises ``error``."""
-    p = Path(path)
-    if not p.is_file():
-        raise error(f"{what} {str(p)!r} does not exist")
-    try:
-        return tomllib.loads(p.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise error(f"{p.name}: malformed TOML: {e}") from None
-
-
-def parse_config(source: Mapping[str, Any]) -> SweepConfig:
-    """Validate a parsed TOML mapping; every problem raises :class:`SweepConfigError`."""
-    from rfpt_jax.experiments import EXPERIMENTS
-
-    known = {"experiment", "controller", "horizon", "window", "tolerance", "dt_cycle",
-             "substeps", "grid"}  # fmt: skip
-    extra = sorted(set(source) - known)
-    if extra:
-        raise SweepConfigError(f"unknown key {extra[0]!r}; known: {', '.join(sorted(known))}")
-    run = parse_run_section(source)
-    name, controller, horizon, dt = run.experiment, run.controller, run.horizon, run.dt_cycle
-    substeps, (w0, w1) = run.substeps, run.window
-    exp = EXPERIMENTS[name]
-    tolerance = _number(source.get("tolerance", DEFAULT_TOLERANCE), "tolerance")
-    if tolerance <= 0:
-        raise SweepConfigError(f"tolerance: must be positive, got {tolerance}")
-    grid = source.get("grid")
-    if not isinstance(grid, Mapping) or not grid:
-        raise SweepConfigError("grid: expected a [grid] table with at least one axis")
-    axes = []
-    for axis_name, spec in grid.items():
-        path = resolve_path(exp, controller, axis_name)
-        if any(a.path == path for a in axes):
-            raise SweepConfigError(f"grid.{axis_name!r}: sets {path} a second time")
-        axes.append(Axis(axis_name, path, _axis_values(axis_name, spec)))
-    cfg = SweepConfig(
-        experiment=name,
-        controller=controller,
-        axes=tuple(axes),
-        horizon=horizon,
-        window=(w0, w1),
-        tolerance=tolerance,
-        dt_cycle=dt,
-        substeps=substeps,
-        source=dict(source),
-    )
-    if cfg.size > MAX_POINTS:
-        raise SweepConfigError(f"grid: {cfg.size} points exceed the limit of {MAX_POINTS}")
-    return cfg
-
-
-def load_config(path: str | os.PathLike) -> SweepConfig:
-    return parse_config(load_toml(path, "sweep file", SweepConfigError))
 
 
 # ------------------------------------------------------------------------------ blocks
@@ -346,12 +129,8 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
     stopping distance of ch. 12), empty when it has none.  Compiled once per batch shape;
     with several devices the batch axis is sharded.
     """
-    import jax
 
-    from rfpt_jax.experiments import EXPERIMENTS
-    from rfpt_jax.experiments.base import run_loop
-
-    exp = EXPERIMENTS[cfg.experiment]
+    exp = cfg.exp
     controller = exp.controllers[cfg.controller]()
     base = as_arrays(exp.params)
     paths = [a.path for a in cfg.axes]
@@ -375,8 +154,6 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
 
     batched = jax.vmap(one)
     if devices is not None and len(devices) > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
         mesh = Mesh(np.asarray(devices), ("points",))
         sharding = NamedSharding(mesh, PartitionSpec("points"))
         return jax.jit(batched, in_shardings=(sharding,))
@@ -441,8 +218,6 @@ def _template(cfg: SweepConfig, exp, block: Sequence[int]):
     metadata only, so setup memory does not grow with the grid (one lazy chunk a variable: the
     zarr chunks are the blocks, given by the encoding); unwritten chunks read as the fill
     values (NaN, False, "")."""
-    import dask.array as da
-    import xarray as xr
 
     dims = [a.name for a in cfg.axes]
     coords = {a.name: (a.name, a.values, {"path": a.path}) for a in cfg.axes}
@@ -530,9 +305,8 @@ def _reason(e: BaseException) -> str:
 
 
 def _result_vars(cfg: SweepConfig) -> list[str]:
-    from rfpt_jax.experiments import EXPERIMENTS
 
-    exp = EXPERIMENTS[cfg.experiment]
+    exp = cfg.exp
     return var_names(exp.error_names, exp.final_metric_names)
 
 
@@ -569,7 +343,6 @@ def class_counts(plan: SweepPlan) -> dict[str, int]:
 
 
 def _open_group(store: Path, mode: str = "r"):
-    import zarr
 
     return zarr.open_group(str(store), mode=mode)
 
@@ -652,7 +425,6 @@ def prepare(
     store is marked incomplete until it is.
     """
     log = log or (lambda line: None)
-    from rfpt_jax.experiments import EXPERIMENTS
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -692,12 +464,13 @@ def prepare(
             log(f"{str(plan.store)!r} is missing or unreadable: recomputing all blocks")
         _remove(plan.store)
         _remove(plan.marks)
-        exp = EXPERIMENTS[cfg.experiment]
+        exp = cfg.exp
         ds, encoding = _template(cfg, exp, block)
         ds.attrs.update(
             {
                 "complete": False,
                 "experiment": cfg.experiment,
+                "reference": cfg.reference or "",
                 "controller": cfg.controller,
                 "config": json.dumps(cfg.source, default=str),
                 "tolerance": cfg.tolerance,
@@ -738,7 +511,6 @@ def read_attrs(plan: SweepPlan) -> dict[str, Any]:
 
 
 def _set_attrs(plan: SweepPlan, attrs: Mapping[str, Any]) -> None:
-    import zarr
 
     group = _open_group(plan.store, mode="r+")
     group.attrs.update(dict(attrs))
@@ -763,14 +535,10 @@ def write_block(plan: SweepPlan, sl: tuple[slice, ...], arrays: Mapping[str, np.
 
 
 def compute_block(plan: SweepPlan, sl: tuple[slice, ...], fn: Callable, size: int) -> None:
-    import jax
-    import jax.numpy as jnp
-
-    from rfpt_jax.experiments import EXPERIMENTS
 
     cols = [jnp.asarray(c) for c in block_columns(plan.cfg, sl, size)]
     metrics, finals = jax.block_until_ready(fn(cols))
-    exp = EXPERIMENTS[plan.cfg.experiment]
+    exp = plan.cfg.exp
     arrays = metrics_to_arrays(metrics, plan.cfg, exp.error_names, finals)
     write_block(plan, sl, arrays)
 
@@ -792,10 +560,10 @@ def padded_size(block: Sequence[int], n_devices: int) -> int:
 
 
 def run_sweep(
-    cfg: SweepConfig,
+    cfg: SweepConfig | str | os.PathLike,
     out: str | os.PathLike,
     *,
-    chunk: int = 4096,
+    chunk: int = DEFAULTS["sweep.chunk"],
     devices: Sequence[Any] | None = None,
     progress: Callable[[int, int, float], None] | None = None,
     force: bool = False,
@@ -805,8 +573,14 @@ def run_sweep(
 
     ``devices``: shard each batch over these (default: one device).  ``progress(done, total,
     seconds)`` is called after every block; ``log(line)`` gets warnings (blocks recomputed).
-    ``force``: discard whatever ``out`` holds first.
+    ``force``: discard whatever ``out`` holds first.  ``cfg`` is a :class:`SweepConfig` or the
+    path of a sweep config file.
+
+    Shapes: the result ``plan.store`` holds one dimension per grid axis (named as in the
+    config), every metric of shape ``grid shape``.
     """
+    if not isinstance(cfg, SweepConfig):
+        cfg = load_config(cfg)
     n_dev = 1 if devices is None else len(devices)
     check_chunk(chunk, n_dev)
     with sweep_directory(out, force=force):
@@ -821,8 +595,6 @@ def _run_local(cfg, plan, devices, progress) -> SweepPlan:
     fn = batch_function(cfg, devices)
     compile_s = 0.0
     if todo:
-        import jax.numpy as jnp
-
         cols = [jnp.asarray(c) for c in block_columns(cfg, todo[0], size)]
         fn = fn.lower(cols).compile()
         compile_s = time.perf_counter() - t0
@@ -844,78 +616,6 @@ def _run_local(cfg, plan, devices, progress) -> SweepPlan:
             "points_computed": points,
             "devices": n_dev,
             "trajectory_cycles_per_s": points * n_cycles / run_s if run_s > 0 else None,
-        },
-    )
-    return plan
-
-
-# ------------------------------------------------------------------------------ scale-out
-
-_WORKER_FUNCTIONS: dict[tuple[str, int], Callable] = {}
-
-
-def _dask_task(source: Mapping[str, Any], out: str, block: tuple[int, ...], sl) -> int:
-    """One block on a Dask worker: compile once per worker process, compute, write region."""
-    from rfpt_jax.precision import enable_x64
-
-    enable_x64()
-    cfg = parse_config(source)
-    plan = SweepPlan(cfg, Path(out), tuple(block), blocks(cfg.shape, block))
-    if plan.done(sl):
-        return 0
-    size = math.prod(block)
-    key = (cfg.digest(), size)
-    if key not in _WORKER_FUNCTIONS:
-        _WORKER_FUNCTIONS[key] = batch_function(cfg)
-    compute_block(plan, sl, _WORKER_FUNCTIONS[key], size)
-    return math.prod(s.stop - s.start for s in sl)
-
-
-def run_sweep_dask(
-    cfg: SweepConfig,
-    out: str | os.PathLike,
-    client,
-    *,
-    chunk: int = 4096,
-    progress: Callable[[int, int, float], None] | None = None,
-    force: bool = False,
-    log: Callable[[str], None] | None = None,
-) -> SweepPlan:
-    """Run (or resume) a sweep with each block a task on a Dask ``distributed`` cluster.
-
-    Every worker writes its own block's region of the shared zarr store (blocks are zarr
-    chunks, so writes never overlap); the client only plans, waits and finalizes.  Workers
-    must see ``out`` (a shared filesystem).
-    """
-    check_chunk(chunk, 1)
-    with sweep_directory(out, force=force):
-        return _run_dask(cfg, prepare(cfg, out, chunk, log=log), client, progress)
-
-
-def _run_dask(cfg, plan, client, progress) -> SweepPlan:
-    from distributed import as_completed
-
-    todo = list(plan.pending())
-    t0 = time.perf_counter()
-    futures = [
-        client.submit(_dask_task, cfg.source, str(plan.out), plan.block, sl, pure=False)
-        for sl in todo
-    ]
-    points = 0
-    for i, fut in enumerate(as_completed(futures)):
-        points += fut.result()
-        if progress is not None:
-            done = len(plan.blocks) - len(todo) + i + 1
-            progress(done, len(plan.blocks), time.perf_counter() - t0)
-    wall = time.perf_counter() - t0
-    n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
-    finalize(
-        plan,
-        {
-            "wall_s": wall,
-            "points_computed": points,
-            "workers": len(client.scheduler_info()["workers"]),
-            "trajectory_cycles_per_s": points * n_cycles / wall if wall > 0 else None,
         },
     )
     return plan

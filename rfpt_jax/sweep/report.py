@@ -15,17 +15,16 @@ from itertools import product
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+import xarray as xr
+from matplotlib.colors import BoundaryNorm, ListedColormap
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-
-from rfpt_jax.outputs import atomic_file  # noqa: E402
-from rfpt_jax.stability import CLASSES  # noqa: E402
+from rfpt_jax import plotting
+from rfpt_jax.experiments.registry import ExperimentError, get
+from rfpt_jax.outputs import atomic_file
+from rfpt_jax.stability import CLASSES
 
 CLASS_COLORS = {
     "converged": "#1a9850",
@@ -75,7 +74,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
     facets = _facets(ds)
     rows, cols = _grid(len(facets))
     nx = ds.sizes[dims[0]]
-    fig, axes = plt.subplots(
+    fig, axes = plotting.subplots(
         rows,
         cols,
         figsize=(min(7.0, max(4.5, 0.2 * nx + 2.5)) * cols, 3.4 * rows + 0.6),
@@ -132,13 +131,11 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
     fig.suptitle(title, fontsize=11)
     with atomic_file(path) as tmp:  # a killed report leaves no half-written figure
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    plotting.close(fig)
 
 
 def write_report(directory: str | Path) -> Path:
     """Write the heatmaps and ``index.html`` of the sweep in ``directory``; returns the page."""
-    import xarray as xr
-
     directory = Path(directory)
     store = directory / "results.zarr"
     if not store.exists():
@@ -167,9 +164,10 @@ def write_report(directory: str | Path) -> Path:
             f"{missing} of {ds.stability.size} points in {str(store)!r} have no stability class "
             "(the store was damaged); re-run `rfpt sweep` with the same --out to recompute them"
         )
-    from rfpt_jax.experiments import EXPERIMENTS
-
-    exp = EXPERIMENTS.get(ds.attrs["experiment"])
+    try:  # the experiment's axis labels and extra heatmaps, where it still resolves
+        exp = get(ds.attrs.get("reference") or ds.attrs["experiment"])
+    except ExperimentError:
+        exp = None
     labels = dict(exp.axis_labels) if exp is not None else {}
     extra = [v for v in (exp.sweep_heatmaps if exp is not None else ()) if v in ds]
     primary = next(v for v in ds.data_vars if v.startswith("rms_"))

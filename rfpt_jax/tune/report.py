@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -26,9 +27,13 @@ import jax
 import numpy as np
 
 from rfpt_jax import plotting
+from rfpt_jax.experiments.base import Settings, simulate_controller
 from rfpt_jax.outputs import finite_or_none
 from rfpt_jax.params import get_node
-from rfpt_jax.tune import Problem, TuneResult, start
+from rfpt_jax.report import tracking_errors
+from rfpt_jax.tune.optimise import TuneResult, start
+from rfpt_jax.tune.problem import Problem
+from rfpt_jax.tuning import scheduled_zeta
 
 
 def _floats(x: Any) -> Any:
@@ -47,10 +52,9 @@ def summarize(
     problem: Problem, result: TuneResult, cost: Mapping[str, Any], timing: Mapping[str, float]
 ) -> dict[str, Any]:
     """The content of ``tuned.json``."""
-    from rfpt_jax.experiments import EXPERIMENTS
 
     cfg = problem.config
-    exp = EXPERIMENTS[cfg.run.experiment]
+    exp = cfg.run.experiment
     finite = np.isfinite(result.best_objective)
     best = int(np.argmin(np.where(finite, result.best_objective, np.inf)))
     theta_best = start(result.best_theta, best)
@@ -99,7 +103,8 @@ def summarize(
             }
         )
     out: dict[str, Any] = {
-        "experiment": cfg.run.experiment,
+        "experiment": cfg.run.experiment.name,
+        "reference": cfg.run.reference,
         "controller": cfg.run.controller,
         "horizon": cfg.run.horizon,
         "window": list(cfg.run.window),
@@ -154,7 +159,8 @@ def run_config(problem: Problem, theta: Mapping[str, Any]) -> str:
     values = {**cfg.sets, **problem.tuned_values(theta)}
     lines = [
         "# written by `rfpt tune`: `rfpt run THIS_FILE --out DIR` runs the tuned controller",
-        f'experiment = "{cfg.run.experiment}"',
+        # the reference another directory resolves too (a file reference is absolute)
+        f"experiment = {json.dumps(cfg.run.reference or cfg.run.experiment.name)}",
         f'controllers = ["{cfg.run.controller}"]',
         "",
         "[sim]",
@@ -173,12 +179,8 @@ def write_figures(
     out: Path, problem: Problem, result: TuneResult, summary: Mapping[str, Any]
 ) -> None:
 
-    from rfpt_jax.experiments import EXPERIMENTS
-    from rfpt_jax.experiments.base import Settings, simulate_controller
-    from rfpt_jax.report import tracking_errors
-
     cfg = problem.config
-    exp = EXPERIMENTS[cfg.run.experiment]
+    exp = cfg.run.experiment
     title = f"rfpt tune {exp.name} {cfg.run.controller}"
     # loss per step
     fig, ax = plotting.subplots(figsize=(7, 4.5))
@@ -230,8 +232,6 @@ def write_figures(
     ax.set_title(f"{title}: tracking error before/after ({cfg.scenarios[0].name}; window shaded)")
     ax.legend(fontsize=7)
     if zeta:
-        from rfpt_jax.tuning import scheduled_zeta
-
         ax = axes[1, 0]
         t = np.linspace(0.0, cfg.run.horizon, 500)
         for label, theta, color in (("initial", problem.theta0, "tab:gray"),
@@ -250,9 +250,11 @@ def write_figures(
     plotting.close(fig)
 
 
-def print_summary(summary: Mapping[str, Any]) -> None:
+def summary_lines(summary: Mapping[str, Any]) -> list[str]:
+    """The objective before, under the heuristic and after tuning, one line each."""
     keys = ("objective_initial", "objective_heuristic", "objective_final")
-    for k in keys:
-        if k in summary:
-            v = summary[k]
-            print(f"{k:20s} {'-' if v is None else f'{v:.6e}'}", flush=True)
+    return [
+        f"{k:20s} {'-' if summary[k] is None else f'{summary[k]:.6e}'}"
+        for k in keys
+        if k in summary
+    ]

@@ -1,0 +1,106 @@
+"""Sweeps on a Dask ``distributed`` cluster: each block a task, written by its worker.
+
+Workers receive the config and the experiment's *reference* (:attr:`SweepConfig.reference`:
+a registered name, ``package.module:ATTR``, or an absolute ``file.py:ATTR``), so an experiment
+from a user's own file runs on a remote scheduler too; they must see the output directory (a
+shared file system).  ``distributed`` is the optional extra ``rfpt_jax[dask]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from rfpt_jax.sweep.config import SweepConfig, SweepConfigError, parse_config
+from rfpt_jax.sweep.run import (
+    SweepPlan,
+    batch_function,
+    blocks,
+    check_chunk,
+    compute_block,
+    finalize,
+    prepare,
+    sweep_directory,
+)
+
+_WORKER_FUNCTIONS: dict[tuple[str, int], Callable] = {}
+
+
+def _dask_task(
+    source: Mapping[str, Any], reference: str, out: str, block: tuple[int, ...], sl
+) -> int:
+    """One block on a Dask worker: compile once per worker process, compute, write region.
+
+    The worker resolves the experiment by ``reference`` (a registered name, a module or an
+    absolute file reference), never by a name only the client process knows."""
+    cfg = parse_config(source, reference=reference)
+    plan = SweepPlan(cfg, Path(out), tuple(block), blocks(cfg.shape, block))
+    if plan.done(sl):
+        return 0
+    size = math.prod(block)
+    key = (cfg.digest(), size)
+    if key not in _WORKER_FUNCTIONS:
+        _WORKER_FUNCTIONS[key] = batch_function(cfg)
+    compute_block(plan, sl, _WORKER_FUNCTIONS[key], size)
+    return math.prod(s.stop - s.start for s in sl)
+
+
+def run_sweep_dask(
+    cfg: SweepConfig,
+    out: str | os.PathLike,
+    client,
+    *,
+    chunk: int = 4096,
+    progress: Callable[[int, int, float], None] | None = None,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> SweepPlan:
+    """Run (or resume) a sweep with each block a task on a Dask ``distributed`` cluster.
+
+    Every worker writes its own block's region of the shared zarr store (blocks are zarr
+    chunks, so writes never overlap); the client only plans, waits and finalizes.  Workers
+    must see ``out`` (a shared filesystem).
+    """
+    check_chunk(chunk, 1)
+    with sweep_directory(out, force=force):
+        return _run_dask(cfg, prepare(cfg, out, chunk, log=log), client, progress)
+
+
+def _run_dask(cfg, plan, client, progress) -> SweepPlan:
+    if cfg.reference is None:
+        raise SweepConfigError(
+            f"experiment {cfg.experiment!r} was registered in this process only; Dask workers "
+            "need a reference they can import ('package.module:ATTR' or 'path/to/file.py:ATTR')"
+        )
+    from distributed import as_completed  # the optional extra rfpt_jax[dask]
+
+    todo = list(plan.pending())
+    t0 = time.perf_counter()
+    futures = [
+        client.submit(
+            _dask_task, cfg.source, cfg.reference, str(plan.out), plan.block, sl, pure=False
+        )
+        for sl in todo
+    ]
+    points = 0
+    for i, fut in enumerate(as_completed(futures)):
+        points += fut.result()
+        if progress is not None:
+            done = len(plan.blocks) - len(todo) + i + 1
+            progress(done, len(plan.blocks), time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
+    finalize(
+        plan,
+        {
+            "wall_s": wall,
+            "points_computed": points,
+            "workers": len(client.scheduler_info()["workers"]),
+            "trajectory_cycles_per_s": points * n_cycles / wall if wall > 0 else None,
+        },
+    )
+    return plan

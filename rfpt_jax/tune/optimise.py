@@ -1,0 +1,219 @@
+"""Gradient descent through the loop: every start optimised at once (``vmap``), stopped
+starts reported, and the cost of one gradient (:func:`gradient_cost`)."""
+
+from __future__ import annotations
+
+import resource
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from rfpt_jax.tune.config import TuneConfig
+from rfpt_jax.tune.problem import Problem
+
+
+def initial_points(cfg: TuneConfig, theta0: Mapping[str, Any]) -> dict[str, Any]:
+    """``starts`` points stacked on a leading axis: ``theta0`` first, then random ones."""
+    rng = np.random.default_rng(cfg.seed)
+    out = {}
+    for p in cfg.params:
+        zb = p.z_bounds()
+
+        def draw(z0, zb=zb):
+            z0 = np.asarray(z0)
+            rows = [z0]
+            for _ in range(cfg.starts - 1):
+                if zb is not None:
+                    rows.append(rng.uniform(zb[0], zb[1], size=z0.shape))
+                else:
+                    rows.append(z0 + cfg.spread * rng.standard_normal(z0.shape))
+            return jnp.asarray(np.stack(rows))
+
+        out[p.name] = jax.tree.map(draw, theta0[p.name])
+    return out
+
+
+def make_optimizer(cfg: TuneConfig):
+
+    opt = getattr(optax, cfg.optimizer)(cfg.learning_rate)
+    if cfg.clip is not None:
+        opt = optax.chain(optax.clip_by_global_norm(cfg.clip), opt)
+    return opt
+
+
+def project(cfg: TuneConfig, theta: Mapping[str, Any]) -> dict[str, Any]:
+    """``theta`` clipped onto the box of each parameter's bounds (in ``z``)."""
+    out = dict(theta)
+    for p in cfg.params:
+        zb = p.z_bounds()
+        if zb is not None:
+            out[p.name] = jax.tree.map(lambda z, zb=zb: jnp.clip(z, zb[0], zb[1]), out[p.name])
+    return out
+
+
+@dataclass
+class TuneResult:
+    """What :func:`optimise` found, per start (leading axis) and overall."""
+
+    history: np.ndarray  # (steps + 1, starts): objective before each step, then the final one
+    initial_theta: dict[str, Any]  # the starting points (stacked)
+    best_theta: dict[str, Any]  # per start, the point with the lowest finite objective seen
+    best_objective: np.ndarray  # (starts,)
+    initial_objective: np.ndarray  # (starts,)
+    status: list[str]
+    stopped_at: list[int | None]
+    step_s: float  # wall time of one optimisation step (value, gradient, update), all starts
+    compile_s: float
+
+
+def _finite_tree(tree) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(v), axis=tuple(range(1, v.ndim))) for v in jax.tree.leaves(tree)]
+    return jnp.all(jnp.stack(leaves), axis=0)
+
+
+def optimise(
+    problem: Problem, log: Callable[[str], None] | None = None, theta: Any = None
+) -> TuneResult:
+    """Run the configured optimiser from every start (``vmap`` ped); ``theta`` (stacked
+    starts in ``z``) defaults to :func:`initial_points`."""
+    cfg = problem.config
+    opt = make_optimizer(cfg)
+    theta = initial_points(cfg, problem.theta0) if theta is None else theta
+    theta_init = jax.tree.map(np.asarray, theta)
+    n = jax.tree.leaves(theta)[0].shape[0]
+    state = jax.vmap(opt.init)(theta)
+    # each start's objective is divided by its value at the start, so that step sizes do not
+    # depend on the error's units (Adam's eps = 1e-8 would otherwise swamp a J ~ 1e-10)
+    value_and_grad = jax.vmap(jax.value_and_grad(lambda th, sc: problem.objective(th) / sc))
+
+    def step(theta, state, active, scale):
+
+        value, grad = value_and_grad(theta, scale)
+        value = value * scale
+        ok = jnp.isfinite(value) & _finite_tree(grad)
+        with jax.numpy_dtype_promotion("standard"):  # optax's int32 step counters
+            upd, new_state = jax.vmap(opt.update)(grad, state, theta)
+        new_theta = project(cfg, optax.apply_updates(theta, upd))
+        go = active & ok
+
+        def pick(new, old):
+            shape = (-1,) + (1,) * (new.ndim - 1)
+            return jnp.where(jnp.reshape(go, shape), new, old)
+
+        theta_out = jax.tree.map(pick, new_theta, theta)
+        state_out = jax.tree.map(pick, new_state, state)
+        return value, ok, theta_out, state_out
+
+    t0 = time.perf_counter()
+    active = jnp.ones((n,), dtype=bool)
+    objective_c = jax.jit(jax.vmap(problem.objective)).lower(theta).compile()
+    j0 = np.asarray(objective_c(theta))
+    scale = jnp.asarray(np.where(np.isfinite(j0) & (j0 > 0), j0, 1.0))
+    step_c = jax.jit(step).lower(theta, state, active, scale).compile()
+    compile_s = time.perf_counter() - t0
+
+    history = np.full((cfg.steps + 1, n), np.nan)
+    best_obj = np.full(n, np.inf)
+    best_theta = jax.tree.map(np.asarray, theta)
+    status = ["running"] * n
+    stopped: list[int | None] = [None] * n
+    t_steps = 0.0
+    for k in range(cfg.steps):
+        t1 = time.perf_counter()
+        value, ok, new_theta, state = jax.block_until_ready(step_c(theta, state, active, scale))
+        t_steps += time.perf_counter() - t1
+        value, ok = np.asarray(value), np.asarray(ok)
+        history[k] = np.where(np.asarray(active), value, np.nan)
+        # a finite objective counts even where its gradient is not (the start stops there)
+        improved = np.asarray(active) & np.isfinite(value) & (value < best_obj)
+        best_obj = np.where(improved, value, best_obj)
+        best_theta = _where_rows(improved, theta, best_theta)
+        for s in range(n):
+            if status[s] == "running" and not ok[s]:
+                status[s] = "diverged" if not np.isfinite(value[s]) else "non-finite gradient"
+                stopped[s] = k
+        active = active & jnp.asarray(ok)
+        theta = new_theta
+        if log is not None and (k % max(1, cfg.steps // 10) == 0 or k == cfg.steps - 1):
+            log(f"step {k:4d}: objective " + " ".join(f"{v:.4e}" for v in history[k]))
+        if not bool(np.any(np.asarray(active))):
+            break
+    final = np.asarray(objective_c(theta))
+    history[cfg.steps] = np.where(np.asarray(active), final, np.nan)
+    fin = np.asarray(active) & np.isfinite(final) & (final < best_obj)
+    best_obj = np.where(fin, final, best_obj)
+    best_theta = _where_rows(fin, theta, best_theta)
+    status = ["finished" if s == "running" else s for s in status]
+    steps_run = max(1, int(np.sum(np.any(np.isfinite(history[:-1]), axis=1))))
+    return TuneResult(
+        history=history,
+        initial_theta=theta_init,
+        best_theta=best_theta,
+        best_objective=best_obj,
+        initial_objective=history[0].copy(),
+        status=status,
+        stopped_at=stopped,
+        step_s=t_steps / steps_run,
+        compile_s=compile_s,
+    )
+
+
+def _where_rows(mask: np.ndarray, new: Any, old: Any) -> Any:
+    """Per start (leading axis): ``new`` where ``mask``, else ``old`` (numpy)."""
+    return jax.tree.map(
+        lambda n, o: np.where(mask.reshape((-1,) + (1,) * (o.ndim - 1)), np.asarray(n), o),
+        new,
+        old,
+    )
+
+
+def start(theta: Mapping[str, Any], s: int) -> dict[str, Any]:
+    """Start ``s`` of a stacked ``theta``."""
+    return jax.tree.map(lambda v: jnp.asarray(v)[s], dict(theta))
+
+
+# ------------------------------------------------------------------------------ cost
+
+
+def gradient_cost(problem: Problem, repeats: int = 3) -> dict[str, Any]:
+    """Wall time of one gradient relative to one forward run of the objective, and XLA's
+    temporary memory of each (one start, all scenarios), with the checkpoint segment used."""
+    theta = problem.theta0
+    fwd = jax.jit(problem.objective).lower(theta).compile()
+    grad = jax.jit(jax.value_and_grad(problem.objective)).lower(theta).compile()
+
+    def best(f):
+        jax.block_until_ready(f(theta))
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(theta))
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    tf, tg = best(fwd), best(grad)
+    return {
+        "forward_s": tf,
+        "gradient_s": tg,
+        "gradient_over_forward": tg / tf,
+        "forward_temp_bytes": _temp_bytes(fwd),
+        "gradient_temp_bytes": _temp_bytes(grad),
+        "checkpoint_cycles": problem.config.checkpoint,
+        "n_cycles": problem.config.n_cycles,
+        "scenarios": len(problem.config.scenarios),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def _temp_bytes(compiled) -> int | None:
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # noqa: BLE001 - not every backend reports it
+        return None
+    return None if m is None else int(m.temp_size_in_bytes)

@@ -1,0 +1,139 @@
+"""The objective of a tuning job as a function of the tuned parameters (in the optimiser's
+coordinates), ``vmap`` ped over the scenarios: :func:`build_problem`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rfpt_jax.experiments.base import case_params, run_loop
+from rfpt_jax.params import as_arrays, get_path, leaf_paths, replace_leaf, set_path
+from rfpt_jax.tune.config import Scenario, TuneConfig
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The compiled pieces of a tuning job.
+
+    ``objective(theta)`` and ``scenario_rms(theta)`` take ``theta`` as ``{name: z}`` in the
+    optimiser's coordinates; ``natural(theta)`` gives the parameter values.
+    """
+
+    config: TuneConfig
+    objective: Callable[[Any], jax.Array]
+    heuristic_objective: Callable[[Any], jax.Array] | None
+    #: ``theta -> (scenarios, errors)`` RMS of every tracking error over the window
+    scenario_rms: Callable[[Any], jax.Array]
+    heuristic_rms: Callable[[Any], jax.Array] | None
+    theta0: dict[str, Any]
+    base: dict[str, Any]
+
+    def natural(self, theta: Mapping[str, Any]) -> dict[str, Any]:
+        return {p.name: p.from_z(theta[p.name]) for p in self.config.params}
+
+    def tuned_params(self, theta: Mapping[str, Any]) -> dict[str, Any]:
+        """The experiment's parameter tree (plain Python numbers/lists) with ``theta`` in."""
+        tree = self.base
+        for p in self.config.params:
+            value = jax.tree.map(lambda v: np.asarray(v).tolist(), p.from_z(theta[p.name]))
+            tree = replace_leaf(tree, p.path, value)
+        return tree
+
+    def tuned_values(self, theta: Mapping[str, Any]) -> dict[str, Any]:
+        """``{full path: value}`` of every tuned leaf (plain numbers/lists)."""
+        out: dict[str, Any] = {}
+        for p in self.config.params:
+            value = jax.tree.map(lambda v: np.asarray(v).tolist(), p.from_z(theta[p.name]))
+            if isinstance(value, Mapping):
+                for leaf in leaf_paths(value):
+                    out[f"{p.path}.{leaf}"] = get_path(value, leaf)
+            else:
+                out[p.path] = value
+        return out
+
+    def scenario_params(self, theta: Mapping[str, Any], k: int, heuristic: bool = False):
+        """The full parameter tree of scenario ``k`` at ``theta`` (optionally with the
+        heuristic's overrides)."""
+
+        cfg = self.config
+        extra = dict(cfg.heuristic or {}) if heuristic else {}
+        exp = cfg.run.experiment
+        return _scenario_tree(exp, self.tuned_params(theta), cfg.scenarios[k], extra)
+
+
+def _scenario_tree(exp, base: Mapping[str, Any], sc: Scenario, extra: Mapping[str, Any]):
+    """``base`` with the scenario's case, its overrides and ``extra`` applied, in that order."""
+
+    tree = dict(base)
+    if sc.case is not None:
+        tree = case_params(tree, exp.case(sc.case))
+    for path, value in {**sc.overrides, **extra}.items():
+        tree = set_path(tree, path, value)
+    return tree
+
+
+def build_problem(cfg: TuneConfig) -> Problem:
+    """The objective (mean over scenarios, ``vmap`` ped) of ``cfg`` as a function of theta."""
+
+    exp = cfg.run.experiment
+    controller = exp.controllers[cfg.run.controller]()
+    base = dict(exp.params)
+    for path, value in cfg.sets.items():
+        base = set_path(base, path, value)
+    for p in cfg.params:  # the tuned values' shapes (a longer ζ schedule) go into the base
+        if not isinstance(p.init, Mapping):
+            base = set_path(base, p.path, np.asarray(p.init).tolist())
+
+    def stacked(extra):
+        trees = [as_arrays(_scenario_tree(exp, base, sc, extra)) for sc in cfg.scenarios]
+        return jax.tree.map(lambda *a: jnp.stack(a), *trees)
+
+    scen = stacked({})
+    obj = cfg.objective
+    run = cfg.run
+    n_cycles = cfg.n_cycles
+
+    def metrics(theta, p):
+        for spec in cfg.params:
+            p = replace_leaf(p, spec.path, spec.from_z(theta[spec.name]))
+        res = run_loop(
+            exp,
+            controller,
+            p,
+            dt_cycle=run.dt_cycle,
+            n_cycles=n_cycles,
+            substeps=run.substeps,
+            window=run.window,
+            checkpoint=cfg.checkpoint,
+        )
+        return res.metrics
+
+    def one(theta, p):
+        m = metrics(theta, p)
+        n = jnp.maximum(m.count, 1).astype(float)
+        j = sum(w * m.sum_sq[i] for i, w in zip(obj.errors, obj.weights, strict=True)) / n
+        if obj.effort:
+            j = j + obj.effort * m.sum_sq_u / n
+        if obj.reversal:
+            j = j + obj.reversal * m.sum_reversal / n
+        return jnp.where(m.diverged | (m.count == 0), jnp.inf, j)
+
+    def make(scen_tree):
+        def objective(theta):
+            return jnp.mean(jax.vmap(one, in_axes=(None, 0))(theta, scen_tree))
+
+        def scenario_rms(theta):
+            m = jax.vmap(metrics, in_axes=(None, 0))(theta, scen_tree)
+            return jnp.where(m.diverged[:, None], jnp.inf, m.rms)
+
+        return objective, scenario_rms
+
+    objective, rms = make(scen)
+    heur = (None, None) if cfg.heuristic is None else make(stacked(cfg.heuristic))
+    theta0 = {p.name: p.to_z(jax.tree.map(jnp.asarray, p.init)) for p in cfg.params}
+    return Problem(cfg, objective, heur[0], rms, heur[1], theta0, base)
