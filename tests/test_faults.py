@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import stat
 import subprocess
@@ -92,8 +93,6 @@ def _same(store: Path, ref) -> None:
 
 
 def _copy_sweep(reference, tmp_path) -> tuple[Path, Path]:
-    import shutil
-
     d, _ = reference
     shutil.copytree(d / "S", tmp_path / "S")
     return _write(tmp_path / "s.toml", SWEEP), tmp_path / "S"
@@ -349,14 +348,20 @@ def test_bad_scheduler_address_is_one_line(tmp_path, capsys):
 # ------------------------------------------------------------------------ verified resume
 
 
-def test_deleted_store_is_recomputed_not_trusted(reference, tmp_path, capsys):
+@pytest.mark.parametrize(
+    "removed,warning",
+    [("results.zarr", "recomputing all blocks"), ("blocks_done", "blocks_done' is missing")],
+)
+def test_deleted_store_or_markers_are_recomputed_not_trusted(
+    reference, tmp_path, capsys, removed, warning
+):
     cfg, s = _copy_sweep(reference, tmp_path)
-    import shutil
-
-    shutil.rmtree(s / "results.zarr")
+    shutil.rmtree(s / removed)
     assert cli.main(["sweep", str(cfg), "--out", str(s), *CHUNK]) == 0
-    assert "recomputing all blocks" in capsys.readouterr().err
+    assert warning in capsys.readouterr().err
     _same(s / "results.zarr", reference[1])
+    ds = xr.open_zarr(s / "results.zarr")
+    assert json.loads(ds.attrs["timings"])["points_computed"] == 12  # every block again
 
 
 @pytest.mark.parametrize("damage", ["delete", "corrupt"])
@@ -390,14 +395,8 @@ def test_report_refuses_damaged_stores(reference, tmp_path, capsys):
     assert "not a readable sweep result" in _err(capsys)
 
 
-def test_missing_markers_and_corrupt_sweep_json(reference, tmp_path, capsys):
+def test_corrupt_sweep_json_is_one_line_and_force_starts_afresh(reference, tmp_path, capsys):
     cfg, s = _copy_sweep(reference, tmp_path)
-    import shutil
-
-    shutil.rmtree(s / "blocks_done")
-    assert cli.main(["sweep", str(cfg), "--out", str(s), *CHUNK]) == 0
-    assert "blocks_done" in capsys.readouterr().err
-    _same(s / "results.zarr", reference[1])
     (s / "sweep.json").write_text("{")
     assert cli.main(["sweep", str(cfg), "--out", str(s), *CHUNK]) == 2
     err = _err(capsys)
