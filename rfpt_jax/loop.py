@@ -20,7 +20,7 @@ vmapped batch nor puts NaNs into gradients.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from typing import Any, NamedTuple
 
 import diffrax
@@ -107,6 +107,15 @@ class Metrics(NamedTuple):
         return jnp.sqrt(self.sum_sq / count[..., None])  # works on vmapped metrics too
 
 
+#: every metric :func:`simulate` can accumulate (the default); ``sum_sq``, ``count``,
+#: ``diverged``, ``diverged_at`` and ``solver_failures`` are always kept
+ALL_METRICS: frozenset[str] = frozenset(Metrics._fields)
+#: the metrics that are always accumulated, whatever ``metrics=`` selects
+BASE_METRICS: frozenset[str] = frozenset(
+    {"sum_sq", "count", "diverged", "diverged_at", "solver_failures"}
+)
+
+
 class SimResult(NamedTuple):
     trajectory: Trajectory | None
     metrics: Metrics
@@ -114,6 +123,10 @@ class SimResult(NamedTuple):
 
 
 ErrorFn = Callable[[Array, Array, Mapping[str, Any]], Array]
+
+
+#: states up to this size are integrated component by component (see :func:`_explicit_rk`)
+SPLIT_MAX = 16
 
 
 def _explicit_rk(tableau, f, t0, h, n, y):
@@ -128,38 +141,96 @@ def _explicit_rk(tableau, f, t0, h, n, y):
     c = [float(v) for v in tableau.c]
     b = [float(v) for v in tableau.b_sol]
     fsal = bool(tableau.fsal)
+    split = isinstance(y, tuple)
+    if split:
+        nx = len(y)
+        pack = jnp.stack
+        unpack = lambda v: tuple(v[i] for i in range(nx))  # noqa: E731
+    else:
+        pack = unpack = lambda v: v  # noqa: E731
 
-    def combine(y, coeffs, ks):
-        acc = None
-        for a, k in zip(coeffs, ks, strict=False):
-            if a != 0.0:
-                acc = a * k if acc is None else acc + a * k
-        return y if acc is None else y + h * acc
+    def fc(t, yc):
+        return unpack(f(t, pack(yc)))
+
+    def lin(y, terms):  # y + h * sum(a * k), componentwise on tuples
+        terms = [(a, k) for a, k in terms if a != 0.0]
+        if not terms:
+            return y
+
+        def one(yi, *ki):
+            acc = None
+            for (a, _), kk in zip(terms, ki, strict=True):
+                acc = a * kk if acc is None else acc + a * kk
+            return yi + h * acc
+
+        if split:
+            return tuple(one(y[i], *(k[i] for _, k in terms)) for i in range(len(y)))
+        return one(y, *(k for _, k in terms))
 
     def step(i, carry):
         y, k0 = carry
         t = t0 + jnp.asarray(i, dtype=h.dtype) * h
         ks = [k0]
         for ci, row in zip(c, a_rows, strict=True):
-            ks.append(f(t + ci * h, combine(y, row, ks)))
+            ks.append(fc(t + ci * h, lin(y, zip(row, ks, strict=False))))
         if fsal:  # y_{n+1} is the last stage's argument and f(y_{n+1}) its value
-            return combine(y, a_rows[-1], ks[:-1]), ks[-1]
-        y_new = combine(y, b, ks)
-        return y_new, f(t + h, y_new)
+            return lin(y, zip(a_rows[-1], ks[:-1], strict=False)), ks[-1]
+        y_new = lin(y, zip(b, ks, strict=False))
+        return y_new, fc(t + h, y_new)
 
-    y, _ = jax.lax.fori_loop(0, n, step, (y, f(t0, y)))
-    return y
+    carry = (y, fc(t0, y))
+    # a loop, not a Python unroll: unrolled, XLA's CPU backend copies the whole stage chain
+    # into every reader of the end state (the metrics, the guard), several times slower
+    carry = jax.lax.fori_loop(0, n, step, carry)
+    return carry[0]
 
 
-def _integrate_cycle(plant, integrator, params, t0, dt, x, u):
+def _unpack(x):
+    """A small 1-D state as a tuple of its components, for the loop's carry.
+
+    Under ``vmap`` a ``(batch, nx)`` carry is strided per component, which XLA's CPU backend
+    does not vectorise; ``nx`` contiguous ``(batch,)`` arrays it does (and ``jnp.stack`` of
+    them followed by the readers' ``x[i]`` cancels).
+    """
+    if x.ndim == 1 and x.shape[0] <= SPLIT_MAX:
+        return tuple(x[i] for i in range(x.shape[0]))
+    return x
+
+
+def _all_in_bound(xs, bound):
+    """Every component finite and below ``bound`` in magnitude (componentwise on a tuple, so
+    no stacked copy of the state is built)."""
+    parts = xs if isinstance(xs, tuple) else (xs,)
+    ok = None
+    for p in parts:
+        good = jnp.all(jnp.isfinite(p) & (jnp.abs(p) < bound))
+        ok = good if ok is None else ok & good
+    return ok
+
+
+def _pack(xs):
+    return jnp.stack(xs) if isinstance(xs, tuple) else xs
+
+
+def _integrate_cycle(plant, integrator, params, t0, dt, xs, u):
+    """The end state of one held-input cycle (in the carry's form, see :func:`_unpack`) and
+    whether the solver succeeded."""
+
     def f(t, y):
         return plant.vector_field(t, y, u, params["plant"])
 
+    if isinstance(integrator, FixedStep) and isinstance(integrator.solver, diffrax.AbstractERK):
+        h = dt / integrator.substeps
+        y = _explicit_rk(integrator.solver.tableau, f, t0, h, integrator.substeps, xs)
+        return y, jnp.asarray(True)
+    y, ok = _integrate_packed(plant, integrator, params, t0, dt, _pack(xs), u)
+    return (_unpack(y) if isinstance(xs, tuple) else y), ok
+
+
+def _integrate_packed(plant, integrator, params, t0, dt, x, u):
     if isinstance(integrator, FixedStep):
         h = dt / integrator.substeps
         solver = integrator.solver
-        if isinstance(solver, diffrax.AbstractERK):
-            return _explicit_rk(solver.tableau, f, t0, h, integrator.substeps, x), jnp.asarray(True)
         term = diffrax.ODETerm(lambda t, y, args: plant.vector_field(t, y, args, params["plant"]))
         state = solver.init(term, t0, t0 + h, x, u)
 
@@ -204,7 +275,7 @@ def _guarded_step(plant, integrator):
 
     def step(params, t, dt, x, u):
         x_new, ok = _integrate_cycle(plant, integrator, params, t, dt, x, u)
-        r_obs = plant.response(t + dt, x_new, u, params["plant"])
+        r_obs = plant.response(t + dt, _pack(x_new), u, params["plant"])
         return (x_new, r_obs), ok
 
     @jax.custom_vjp
@@ -240,6 +311,8 @@ def simulate(
     bound: float = 1e8,
     chatter_beta: float = 0.5,
     checkpoint: int = 0,
+    metrics: Collection[str] | None = None,
+    unroll: int = 1,
 ) -> SimResult:
     """Run the closed loop for ``n_cycles`` cycles of ``dt_cycle`` seconds.
 
@@ -255,6 +328,12 @@ def simulate(
     recomputes a segment's cycles during the backward pass, so the memory of a gradient is
     ``O(n_cycles / B + B)`` cycles instead of ``O(n_cycles)``, for about one extra forward run
     (``B ~ sqrt(n_cycles)`` minimises it; see :func:`rfpt_jax.tune.default_checkpoint`).
+
+    ``metrics``: the :class:`Metrics` fields to accumulate (default: all of them); the others
+    keep their initial values (``NaN`` for ``max_abs_dG``/``gap_final``, zeros otherwise) and
+    cost nothing.  :data:`BASE_METRICS` (error sums, count, divergence, solver failures) are
+    always kept.  ``unroll``: cycles per iteration of the cycle loop (XLA's ``unroll``; the
+    results do not depend on it).
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:
@@ -262,6 +341,12 @@ def simulate(
     if checkpoint < 0:
         raise ValueError(f"checkpoint must be a non-negative number of cycles, got {checkpoint}")
     integrator = FixedStep() if integrator is None else integrator
+    want = ALL_METRICS if metrics is None else frozenset(metrics) | BASE_METRICS
+    unknown = sorted(want - ALL_METRICS)
+    if unknown:
+        raise ValueError(f"unknown metrics {unknown}; known: {sorted(ALL_METRICS)}")
+    if unroll < 1:
+        raise ValueError(f"unroll must be a positive number of cycles, got {unroll}")
     step = _guarded_step(plant, integrator)
     x0 = jnp.asarray(initial_state, dtype=float)
     dt = jnp.asarray(dt_cycle, dtype=float)
@@ -288,51 +373,64 @@ def simulate(
     )
 
     def cycle(n, carry):
-        x, c_state, r_obs, started, u_prev, buf, m = carry
+        xs, c_state, r_obs, started, u_prev, buf, m = carry
+        x = _pack(xs)
         t = t0 + jnp.asarray(n, dtype=dt.dtype) * dt
         meas = Measurement(t, x, r_obs, started)
         info, c_new = controller.update(c_state, meas, params, dt)
-        x_new, r_obs_new, ok = step(params, t, dt, x, info.u)
+        xs_new, r_obs_new, ok = step(params, t, dt, xs, info.u)
         finite = (
-            jnp.all(jnp.isfinite(x_new))
-            & jnp.all(jnp.abs(x_new) < bound)
+            _all_in_bound(xs_new, bound)
             & jnp.all(jnp.isfinite(info.u))
             & jnp.all(jnp.isfinite(r_obs_new))
         )
         alive = ~m.diverged & finite
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(alive, a, b), new, old)  # noqa: E731
-        x_next, c_next, r_obs_next, u_applied = keep(
-            (x_new, c_new, r_obs_new, info.u), (x, c_state, r_obs, u_prev)
+        xs_next, c_next, r_obs_next, u_applied = keep(
+            (xs_new, c_new, r_obs_new, info.u), (xs, c_state, r_obs, u_prev)
         )
         e = error_fn(t, x, params)
         in_window = (t >= t_start) & (t <= t_end) & ~m.diverged
         newly_diverged = ~m.diverged & ~finite
         dG = jnp.asarray(info.dG, dtype=x.dtype)
-        buf_next = jnp.where(alive & started, chatter_beta * buf + jnp.sum(u_prev * u_applied), buf)
-        m = Metrics(
-            sum_sq=m.sum_sq + jnp.where(in_window, e * e, 0.0),
-            max_abs=jnp.where(in_window, jnp.maximum(m.max_abs, jnp.abs(e)), m.max_abs),
-            count=m.count + in_window.astype(int),
-            diverged=m.diverged | ~finite,
-            diverged_at=jnp.where(newly_diverged, t, m.diverged_at),
-            solver_failures=m.solver_failures + (~ok).astype(int),
-            max_abs_dG=jnp.where(in_window, jnp.fmax(m.max_abs_dG, dG), m.max_abs_dG),
-            noncontractive=m.noncontractive + (in_window & (dG >= 1.0)).astype(int),
-            chatter=m.chatter + (in_window & (buf_next < 0.0)).astype(int),
-            gap_final=jnp.where(alive, jnp.asarray(info.gap, dtype=x.dtype), m.gap_final),
-            max_abs_u=jnp.where(
+        if "chatter" in want:
+            buf_next = jnp.where(
+                alive & started, chatter_beta * buf + jnp.sum(u_prev * u_applied), buf
+            )
+        else:  # the detector's buffer is only read by the chattering count
+            buf_next = buf
+        upd = {
+            "sum_sq": lambda: m.sum_sq + jnp.where(in_window, e * e, 0.0),
+            "max_abs": lambda: jnp.where(in_window, jnp.maximum(m.max_abs, jnp.abs(e)), m.max_abs),
+            "count": lambda: m.count + in_window.astype(int),
+            "diverged": lambda: m.diverged | ~finite,
+            "diverged_at": lambda: jnp.where(newly_diverged, t, m.diverged_at),
+            "solver_failures": lambda: m.solver_failures + (~ok).astype(int),
+            "max_abs_dG": lambda: jnp.where(in_window, jnp.fmax(m.max_abs_dG, dG), m.max_abs_dG),
+            "noncontractive": lambda: m.noncontractive + (in_window & (dG >= 1.0)).astype(int),
+            "chatter": lambda: m.chatter + (in_window & (buf_next < 0.0)).astype(int),
+            "gap_final": lambda: jnp.where(
+                alive, jnp.asarray(info.gap, dtype=x.dtype), m.gap_final
+            ),
+            "max_abs_u": lambda: jnp.where(
                 in_window, jnp.maximum(m.max_abs_u, jnp.max(jnp.abs(u_applied))), m.max_abs_u
             ),
-            sum_sq_u=m.sum_sq_u + jnp.where(in_window, jnp.sum(u_applied * u_applied), 0.0),
-            sum_reversal=m.sum_reversal
-            + jnp.where(in_window & started, jax.nn.relu(-jnp.sum(u_prev * u_applied)), 0.0),
-        )
+            "sum_sq_u": lambda: (
+                m.sum_sq_u + jnp.where(in_window, jnp.sum(u_applied * u_applied), 0.0)
+            ),
+            "sum_reversal": lambda: (
+                m.sum_reversal
+                + jnp.where(in_window & started, jax.nn.relu(-jnp.sum(u_prev * u_applied)), 0.0)
+            ),
+        }
+        # an unselected metric is carried unchanged (XLA drops it from the loop)
+        m = Metrics(**{k: upd[k]() if k in want else getattr(m, k) for k in Metrics._fields})
         aux = jnp.zeros((0,), dtype=x.dtype) if info.aux is None else info.aux
         record = (t, x, u_applied, info.r_d, info.r, r_obs_next, dG, aux)
-        carry = (x_next, c_next, r_obs_next, jnp.asarray(True), u_applied, buf_next, m)
+        carry = (xs_next, c_next, r_obs_next, jnp.asarray(True), u_applied, buf_next, m)
         return carry, record
 
-    carry0 = (x0, c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
+    carry0 = (_unpack(x0), c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
 
     if not save:
         body = lambda n, c: cycle(n, c)[0]  # noqa: E731
@@ -342,14 +440,17 @@ def simulate(
             @jax.checkpoint
             def segment(c, s):
                 n0 = s * checkpoint  # static loop bounds: reverse mode goes through them
-                return jax.lax.fori_loop(0, checkpoint, lambda k, c: body(n0 + k, c), c), None
+                seg = jax.lax.fori_loop(
+                    0, checkpoint, lambda k, c: body(n0 + k, c), c, unroll=min(unroll, checkpoint)
+                )
+                return seg, None
 
             carry, _ = jax.lax.scan(segment, carry0, jnp.arange(n_seg))
             n0 = n_seg * checkpoint
             carry = jax.lax.fori_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
         else:
-            carry = jax.lax.fori_loop(0, n_cycles, body, carry0)
-        return SimResult(None, carry[-1], carry[0])
+            carry = jax.lax.fori_loop(0, n_cycles, body, carry0, unroll=min(unroll, n_cycles))
+        return SimResult(None, carry[-1], _pack(carry[0]))
 
     def block(carry, b):
         n0 = b * save_every
@@ -360,4 +461,4 @@ def simulate(
 
     carry, rec = jax.lax.scan(block, carry0, jnp.arange(n_cycles // save_every))
     traj = Trajectory(*rec)
-    return SimResult(traj, carry[-1], carry[0])
+    return SimResult(traj, carry[-1], _pack(carry[0]))

@@ -339,6 +339,12 @@ def use_all_cpu_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+#: the in-loop metrics a sweep stores (``metrics_to_arrays``); the tune's penalties are not
+SWEEP_METRICS = frozenset(
+    {"max_abs", "max_abs_dG", "noncontractive", "chatter", "gap_final", "max_abs_u"}
+)
+
+
 def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Callable:
     """``f(columns) -> (Metrics, {name: array})`` for a batch (columns: one array per axis).
 
@@ -369,6 +375,7 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
             n_cycles=n_cycles,
             substeps=cfg.substeps,
             window=cfg.window,
+            metrics=SWEEP_METRICS,
         )
         finals = {} if exp.final_metrics is None else exp.final_metrics(res.final_state, p)
         return res.metrics, dict(finals)

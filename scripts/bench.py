@@ -59,6 +59,7 @@ rfpt_jax.enable_x64()
 use_all_cpu_cores()  # as `rfpt sweep` does: one host device per core
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 
 from rfpt_jax.experiments import get  # noqa: E402
 
@@ -315,6 +316,94 @@ def scipy_loop(params: dict[str, Any], n_cycles: int, dt: float) -> float:
         r_obs = f(t + dt, x, u)[3]
         r_prev = r
     return float(np.sqrt(sq / n_cycles))
+
+
+# ---------------------------------------------------------------------------------- fused
+
+
+def fused_c6(
+    params: dict[str, Any],
+    *,
+    n_cycles: int,
+    dt: float,
+    substeps: int,
+    window: tuple[float, float],
+    devices: list[Any] | None = None,
+):
+    """A minimal hand-written JAX loop of the same C6 computation, ``f(A, K) -> rms_e1``.
+
+    The honest measure of the engine's overhead: the same cycle as :func:`rfpt_jax.simulate`
+    with C6 (PD law 6.6 on the master's acceleration, G2 (4.8) undeformed on the first cycle,
+    the approximate inverse model, ``substeps`` Tsit5 steps with the control held, the realized
+    ``y2'`` at the cycle end) and the window RMS of ``e1``, nothing else: no divergence guard,
+    no other metrics, every constant but ``A`` and ``K`` folded in.  Vmapped over points and,
+    with several ``devices``, split over them.  Returns the jitted function.
+    """
+    p = {k: float(v) for k, v in params["plant"].items()}
+    m = {k: float(v) for k, v in params["model"].items()}
+    lam = float(params["kinematic"]["Lambda"])
+    B = float(params["rfpt"]["G2"]["B"])
+    s = params["initial_state"]
+    x0 = tuple(float(s[k]) for k in ("x1", "x2", "y1", "y2"))
+    t_start, t_end = window
+    h = dt / substeps
+
+    def acc(t, q, qd, al, be, de):
+        return -de * qd + al * q - be * (q * q * q) + p["a"] * jnp.cos(p["omega"] * t)
+
+    def master(t, x):
+        return acc(t, x[0], x[1], p["alpha1"], p["beta1"], p["delta1"]) + p["d1"]
+
+    def slave(t, x, u):
+        return acc(t, x[2], x[3], p["alpha2"], p["beta2"], p["delta2"]) + p["d2"] + u
+
+    def f(t, x, u):
+        return (x[1], master(t, x), x[3], slave(t, x, u))
+
+    def axpy(y, coeffs, ks):
+        return tuple(
+            y[i] + h * sum(a * k[i] for a, k in zip(coeffs, ks, strict=False) if a != 0.0)
+            for i in range(4)
+        )
+
+    def tsit5(t0, x, u):
+        k = f(t0, x, u)
+        for j in range(substeps):
+            ta = t0 + j * h
+            ks = [k]
+            for row, c in zip(TSIT5_A, TSIT5_C, strict=True):
+                ks.append(f(ta + c * h, axpy(x, row, ks), u))
+            x, k = axpy(x, TSIT5_B, ks[:-1]), ks[-1]  # FSAL: the last stage sits at y1
+        return x, k[3]
+
+    def one(A, K):
+        def cycle(n, c):
+            x, r_prev, r_obs, sq, cnt = c
+            t = n * dt
+            r_d = master(t, x) + 2.0 * lam * (x[1] - x[3]) + lam * lam * (x[0] - x[2])
+            r = jnp.where(n > 0, r_prev + B * jnp.tanh(A * (r_obs - r_d)) * (r_prev + K), r_d)
+            u = r - (
+                -m["delta"] * x[3] + m["alpha"] * x[2] - m["beta"] * (x[2] * x[2] * x[2])
+                + m["a"] * jnp.cos(m["omega"] * t)
+            )  # fmt: skip
+            x_new, r_obs_new = tsit5(t, x, u)
+            e = x[0] - x[2]
+            w = (t >= t_start) & (t <= t_end)
+            return x_new, r, r_obs_new, sq + jnp.where(w, e * e, 0.0), cnt + w
+
+        zero = jnp.zeros_like(A)
+        x = tuple(zero + v for v in x0)
+        c0 = (x, zero, slave(0.0, x, 0.0), zero, jnp.zeros(A.shape, int))
+        _, _, _, sq, cnt = jax.lax.fori_loop(0, n_cycles, cycle, c0)
+        return jnp.sqrt(sq / jnp.maximum(cnt, 1))
+
+    batched = jax.vmap(one)
+    if devices is not None and len(devices) > 1:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        sharding = NamedSharding(Mesh(np.asarray(devices), ("points",)), PartitionSpec("points"))
+        return jax.jit(batched, in_shardings=(sharding, sharding))
+    return jax.jit(batched)
 
 
 # ---------------------------------------------------------------------------------- project

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -217,6 +217,7 @@ def run_loop(
     save: bool = False,
     save_every: int = 1,
     checkpoint: int = 0,
+    metrics: Collection[str] | None = None,
 ) -> SimResult:
     """:func:`simulate` of ``controller`` on the experiment's plant, from its initial state,
     with its tracking errors and ``substeps`` fixed Tsit5 steps per cycle (traceable in ``p``:
@@ -234,6 +235,7 @@ def run_loop(
         save_every=save_every,
         save=save,
         checkpoint=checkpoint,
+        metrics=metrics,
     )
 
 
