@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rfpt_jax.compile_cache import enable_compilation_cache
 from rfpt_jax.outputs import OutputError, atomic_directory, check_target, write_json
 from rfpt_jax.precision import enable_x64
 from rfpt_jax.resources import available_memory, free_disk
@@ -755,6 +756,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Ctrl-C is one line and exit code 130.  Neither leaves a half-written output behind.
     """
     enable_x64()  # before any jax array exists: RFPT cancels catastrophically in float32
+    enable_compilation_cache()  # a second identical run or sweep skips XLA compilation
     if hasattr(signal, "SIGXFSZ"):  # a file-size limit: EFBIG from write(), not a dead process
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:

@@ -824,13 +824,14 @@ def _run_local(cfg, plan, devices, progress) -> SweepPlan:
     n_dev = 1 if devices is None else len(devices)
     size = padded_size(plan.block, n_dev)
     todo = list(plan.pending())
-    t0 = time.perf_counter()
-    fn = batch_function(cfg, devices)
-    compile_s = 0.0
     if todo:
         import jax.numpy as jnp
 
         cols = [jnp.asarray(c) for c in block_columns(cfg, todo[0], size)]
+    t0 = time.perf_counter()  # compile_s: tracing, lowering and XLA (or the persistent cache)
+    fn = batch_function(cfg, devices)
+    compile_s = 0.0
+    if todo:
         fn = fn.lower(cols).compile()
         compile_s = time.perf_counter() - t0
     t1 = time.perf_counter()

@@ -11,6 +11,10 @@ observed at the end of each 1 ms cycle) on the same ``A x K`` grid around the th
 * ``numpy``    a numpy program vectorised over the grid (arrays of shape ``(n_points,)``) with
                the *same* fixed-step integrator (Tsit5, diffrax's tableau, FSAL) and the same
                in-loop metrics, so its ``rms_e1`` agrees with the sweep's to rounding;
+* ``fused``    a minimal hand-written JAX loop of the same computation (:func:`fused_c6`: the
+               same Tsit5 x2 substeps, the same controller, the window RMS of ``e1`` and
+               nothing else), vmapped and split over the same devices: the honest measure of
+               the engine's overhead (``ratio_fused`` = project / fused);
 * ``scipy``    the way it is done by hand: a Python loop over cycles, one point at a time, one
                ``scipy.integrate.solve_ivp`` (RK45, ``max_step = dt/2``) per cycle, on a small
                sample of points; its rate per point is extrapolated to the grid (a loop over
@@ -29,6 +33,14 @@ point, rounding differences grow cycle by cycle, as between any two runs of an u
 so ``max_abs_diff_rms_e1_all_points`` is large there and means nothing.
 
     python scripts/bench.py [--quick] [--points N] --out DIR
+    python scripts/bench.py --sizes 256,1024,4096,16384 [--repeats 3] --out DIR
+    python scripts/bench.py --platform gpu [--sizes ...] --out DIR
+
+``--sizes`` measures the project's sweep (``run_sweep`` into a zarr store, its default
+4096-point blocks) against the fused loop at each batch size, interleaved and repeated
+(``--repeats``, the fastest of each kept), and writes the table to ``DIR/bench.json``
+(``sizes``).  ``--platform gpu`` runs that table on the GPU in float64 (default sizes up to
+10**6 points); without a GPU it says so in one line and exits 2.
 
 ``--points N`` sweeps an ``N``-point grid (a scale test: short horizon, chunked, bounded
 memory); the numpy program then runs on a sample of the grid.  ``DIR/bench.json`` gets the
@@ -53,10 +65,12 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import rfpt_jax
+import rfpt_jax.compile_cache
 from rfpt_jax.sweep import use_all_cpu_cores
 
 rfpt_jax.enable_x64()
 use_all_cpu_cores()  # as `rfpt sweep` does: one host device per core
+rfpt_jax.compile_cache.enable_compilation_cache()  # as the CLI does (repeats skip compiling)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -389,13 +403,13 @@ def fused_c6(
             x_new, r_obs_new = tsit5(t, x, u)
             e = x[0] - x[2]
             w = (t >= t_start) & (t <= t_end)
-            return x_new, r, r_obs_new, sq + jnp.where(w, e * e, 0.0), cnt + w
+            return x_new, r, r_obs_new, sq + jnp.where(w, e * e, 0.0), cnt + w.astype(cnt.dtype)
 
         zero = jnp.zeros_like(A)
         x = tuple(zero + v for v in x0)
-        c0 = (x, zero, slave(0.0, x, 0.0), zero, jnp.zeros(A.shape, int))
+        c0 = (x, zero, slave(0.0, x, 0.0), zero, zero)
         _, _, _, sq, cnt = jax.lax.fori_loop(0, n_cycles, cycle, c0)
-        return jnp.sqrt(sq / jnp.maximum(cnt, 1))
+        return jnp.sqrt(sq / jnp.maximum(cnt, 1.0))
 
     batched = jax.vmap(one)
     if devices is not None and len(devices) > 1:
@@ -431,7 +445,9 @@ def sweep_source(a_values, k_values, horizon: float, window: tuple[float, float]
     )
 
 
-def run_project(toml_path: Path, out: Path, chunk: int) -> dict[str, Any]:
+def run_project(
+    toml_path: Path, out: Path, chunk: int, devices: list[Any] | None = None
+) -> dict[str, Any]:
     """``run_sweep`` of the config into ``out`` (the product path); timings and flat results."""
     import xarray as xr
 
@@ -439,7 +455,7 @@ def run_project(toml_path: Path, out: Path, chunk: int) -> dict[str, Any]:
 
     cfg = load_config(toml_path)
     t0 = time.perf_counter()
-    plan = run_sweep(cfg, out, chunk=chunk, devices=jax.devices())
+    plan = run_sweep(cfg, out, chunk=chunk, devices=devices or jax.devices())
     wall = time.perf_counter() - t0
     rss = peak_rss_mb()  # before the results are read back
     ds = xr.open_zarr(plan.store)
@@ -452,6 +468,37 @@ def run_project(toml_path: Path, out: Path, chunk: int) -> dict[str, Any]:
         "complete": bool(ds.attrs.get("complete")),
         **flat,
     }
+
+
+def run_fused(
+    exp, A: np.ndarray, K: np.ndarray, *, n_cycles, window, chunk, devices, repeats: int = 1
+) -> dict[str, Any]:
+    """:func:`fused_c6` on the points ``(A, K)`` in blocks of ``chunk`` (padded to a multiple
+    of the devices, like the sweep); the fastest of ``repeats`` runs, and ``rms_e1``."""
+    dt, substeps = exp.settings.dt_cycle, exp.settings.substeps
+    n = A.size
+    size = min(chunk, n)
+    size = -(-size // len(devices)) * len(devices)
+    fn = fused_c6(
+        exp.params, n_cycles=n_cycles, dt=dt, substeps=substeps, window=window, devices=devices
+    )
+    blocks = []
+    for i in range(0, n, size):
+        a, k = A[i : i + size], K[i : i + size]
+        pad = size - a.size
+        blocks.append((jnp.asarray(np.pad(a, (0, pad), mode="edge")),
+                       jnp.asarray(np.pad(k, (0, pad), mode="edge")), a.size))  # fmt: skip
+    t0 = time.perf_counter()
+    fn = fn.lower(blocks[0][0], blocks[0][1]).compile()
+    compile_s = time.perf_counter() - t0
+    best, rms = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        outs = [(jax.block_until_ready(fn(a, k)), m) for a, k, m in blocks]
+        best = min(best, time.perf_counter() - t0)
+        rms = np.concatenate([np.asarray(o)[:m] for o, m in outs])
+    return {"run_s": best, "compile_s": compile_s, "rms_e1": rms,
+            "cycles_per_s": n * n_cycles / best}  # fmt: skip
 
 
 def peak_rss_mb() -> float:
@@ -494,6 +541,73 @@ def grid_axes(n_a: int, n_k: int) -> tuple[np.ndarray, np.ndarray]:
     return a_values, k_values
 
 
+DEFAULT_SIZES = {"cpu": "256,1024,4096,16384", "gpu": "256,4096,65536,1048576"}
+
+
+def select_platform(platform_name: str) -> list[Any] | None:
+    """The devices of ``platform_name`` (before JAX's backends start), ``None`` if absent."""
+    if platform_name == "cpu":
+        jax.config.update("jax_platforms", "cpu")
+        return jax.devices("cpu")
+    try:
+        return jax.devices(platform_name)
+    except RuntimeError:
+        return None
+
+
+def sizes_table(
+    sizes: list[int], out: Path, *, horizon: float, repeats: int, chunk: int, devices
+) -> list[dict[str, Any]]:
+    """Project (``run_sweep`` into a store) against the fused loop at each batch size, the two
+    interleaved and each the fastest of ``repeats`` runs."""
+    exp = get("ch6-duffing")
+    dt = exp.settings.dt_cycle
+    n_cycles = int(round(horizon / dt))
+    window = (horizon / 2, horizon)
+    rows = []
+    for n in sizes:
+        n_k = min(32, n)
+        n_a = -(-n // n_k)
+        a_values, k_values = grid_axes(n_a, n_k)
+        A, K = (g.ravel() for g in np.meshgrid(a_values, k_values, indexing="ij"))
+        toml_path = out / f"sizes_{n}.toml"
+        toml_path.write_text(sweep_source(a_values, k_values, horizon, window))
+        proj_s, fused_s, compile_s, proj = np.inf, np.inf, None, None
+        for _ in range(repeats):
+            sweep_dir = out / f"sizes_{n}_sweep"
+            if sweep_dir.exists():
+                shutil.rmtree(sweep_dir)
+            proj = run_project(toml_path, sweep_dir, chunk, devices)
+            proj_s = min(proj_s, proj["timings"]["run_s"])
+            compile_s = proj["timings"]["compile_s"] if compile_s is None else compile_s
+            fused = run_fused(exp, A, K, n_cycles=n_cycles, window=window, chunk=max(chunk, n),
+                              devices=devices)  # fmt: skip
+            fused_s = min(fused_s, fused["run_s"])
+        shutil.rmtree(out / f"sizes_{n}_sweep", ignore_errors=True)
+        points = A.size
+        ok = proj["contractive"] & np.isfinite(proj["rms_e1"])
+        diff = np.abs(proj["rms_e1"] - fused["rms_e1"])[ok]
+        row = {
+            "points": points,
+            "cycles": n_cycles,
+            "project_cycles_per_s": points * n_cycles / proj_s,
+            "fused_cycles_per_s": points * n_cycles / fused_s,
+            "ratio_fused": fused_s / proj_s,
+            "project_run_s": proj_s,
+            "fused_run_s": fused_s,
+            "project_compile_s_first": compile_s,
+            "max_abs_diff_rms_e1": float(diff.max()) if diff.size else None,
+        }
+        print(
+            f"{points:9d} points: project {row['project_cycles_per_s']:10.3g}  fused "
+            f"{row['fused_cycles_per_s']:10.3g}  ratio {row['ratio_fused']:.3f}  "
+            f"(|rms_e1 diff| {_g(row['max_abs_diff_rms_e1'])})",
+            flush=True,
+        )
+        rows.append(row)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, type=Path, help="directory for bench.json")
@@ -501,7 +615,45 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--points", type=int, help="scale test: a grid of about N points")
     ap.add_argument("--horizon", type=float, help="seconds (default depends on the mode)")
     ap.add_argument("--chunk", type=int, default=None, help="points per sweep block (4096)")
+    ap.add_argument("--sizes", help="comma-separated batch sizes: the project/fused table only")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per size in --sizes (3)")
+    ap.add_argument("--platform", choices=("cpu", "gpu"), default="cpu")
     args = ap.parse_args(argv)
+
+    devices = select_platform(args.platform)
+    if devices is None:
+        print(f"bench.py: no {args.platform.upper()} present; nothing was run", file=sys.stderr)
+        sys.exit(2)
+    if args.platform != "cpu" or args.sizes is not None:
+        try:
+            sizes = [int(v) for v in (args.sizes or DEFAULT_SIZES[args.platform]).split(",")]
+        except ValueError:
+            ap.error(f"--sizes: expected comma-separated integers, got {args.sizes!r}")
+        if not sizes or min(sizes) < 1 or args.repeats < 1:
+            ap.error("--sizes and --repeats must be positive")
+        args.out.mkdir(parents=True, exist_ok=True)
+        horizon = args.horizon if args.horizon is not None else 10.0
+        load = os.getloadavg() if hasattr(os, "getloadavg") else None
+        where = f"{len(devices)} {devices[0].platform} device(s) ({device_name()})"
+        print(f"ch6-duffing C6, {horizon} s of 1 ms cycles, on {where}; load {load}", flush=True)
+        rows = sizes_table(sizes, args.out, horizon=horizon, repeats=args.repeats,
+                           chunk=args.chunk or 4096, devices=devices)  # fmt: skip
+        result = {
+            "mode": "sizes",
+            "platform": devices[0].platform,
+            "device": device_name(),
+            "n_devices": len(devices),
+            "cpu": cpu_model(),
+            "cpu_count": os.cpu_count(),
+            "horizon_s": horizon,
+            "repeats": args.repeats,
+            "load_before": load,
+            "load_after": os.getloadavg() if hasattr(os, "getloadavg") else None,
+            "sizes": rows,
+            "versions": {"jax": jax.__version__, "numpy": np.__version__},
+        }
+        (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+        return result
 
     mode = "scale" if args.points is not None else ("quick" if args.quick else "default")
     pre = PRESETS[mode]
@@ -529,9 +681,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     toml_path.write_text(sweep_source(a_values, k_values, horizon, window))
 
     # (a) the project's sweep, first, so that the peak RSS up to its end is the sweep's
-    proj = run_project(toml_path, sweep_dir, chunk)
+    proj = run_project(toml_path, sweep_dir, chunk, devices)
     tm = proj["timings"]
     project_rate = n_points * n_cycles / tm["run_s"]
+
+    # (a') the fused loop on the same grid and blocks
+    A_all, K_all = (g.ravel() for g in np.meshgrid(a_values, k_values, indexing="ij"))
+    fused = run_fused(exp, A_all, K_all, n_cycles=n_cycles, window=window, chunk=chunk,
+                      devices=devices)  # fmt: skip
+    fdiff = np.abs(proj["rms_e1"] - fused["rms_e1"])[
+        proj["contractive"] & np.isfinite(proj["rms_e1"])
+    ]
 
     # (b) numpy on the same grid (its first NUMPY_MAX_POINTS points in C order if bigger)
     A_grid, K_grid = (g.ravel() for g in np.meshgrid(a_values, k_values, indexing="ij"))
@@ -586,6 +746,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "blocks": proj["n_blocks"],
         "project_cycles_per_s": project_rate,
         "numpy_cycles_per_s": numpy_rate,
+        "fused_cycles_per_s": fused["cycles_per_s"],
+        "ratio_fused": project_rate / fused["cycles_per_s"],
+        "fused_run_s": fused["run_s"],
+        "fused_compile_s": fused["compile_s"],
+        "fused_max_abs_diff_rms_e1": float(fdiff.max()) if fdiff.size else None,
         "scipy_cycles_per_s": scipy_rate,
         "ratio_numpy": project_rate / numpy_rate,
         "ratio_scipy": project_rate / scipy_rate,
@@ -635,6 +800,7 @@ def print_table(r: dict[str, Any]) -> None:
     print(f"{'':>8} {'traj-cycles/s':>14} {'project/x':>10} {'points':>8} {'seconds':>9}")
     rows = [
         ("project", r["project_cycles_per_s"], r["points"], r["project_run_s"]),
+        ("fused", r["fused_cycles_per_s"], r["points"], r["fused_run_s"]),
         ("numpy", r["numpy_cycles_per_s"], r["numpy_points"], r["numpy_s"]),
         ("scipy", r["scipy_cycles_per_s"], r["scipy_points"], r["scipy_s"]),
     ]
@@ -653,6 +819,7 @@ def print_table(r: dict[str, Any]) -> None:
     )
     print(f"classes: {r['stability_counts']}")
     targets = [
+        ("project >= 0.75x fused", r["ratio_fused"] >= 0.75),
         ("project >= 10x numpy", r["ratio_numpy"] >= 10),
         ("project >= 5000x scipy", r["ratio_scipy"] >= 5000),
         ("compile < 15 s", r["compile_s"] < 15),

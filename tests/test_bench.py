@@ -115,3 +115,38 @@ def test_scipy_loop_agrees(bench):
         substeps=exp.settings.substeps,
     )
     assert abs(rms - ref["rms_e1"][0]) < 1e-9
+
+
+def test_fused_loop_equals_simulate(bench):
+    """The fused baseline computes the same window RMS as the engine (contractive points)."""
+    exp = get("ch6-duffing")
+    A = np.array([1e-2, 3e-3, 2e-2, 5e-3])
+    K = np.array([-100.0, -30.0, -60.0, -200.0])
+    n_cycles, window = 300, (0.05, 0.3)
+    m, _ = _simulate(exp, A, K, n_cycles=n_cycles, window=window, bound=1e8)
+    fn = bench.fused_c6(
+        exp.params,
+        n_cycles=n_cycles,
+        dt=exp.settings.dt_cycle,
+        substeps=exp.settings.substeps,
+        window=window,
+    )
+    rms = np.asarray(fn(jnp.asarray(A), jnp.asarray(K)))
+    np.testing.assert_allclose(rms, np.asarray(m.rms)[:, 0], rtol=1e-11, atol=1e-13)
+    assert np.all(rms < 2.0) and np.all(rms > 0.0)
+
+
+def test_gpu_platform_without_gpu_exits_2(tmp_path):
+    import subprocess
+    import sys
+
+    if any(d.platform == "gpu" for d in jax.devices()):
+        pytest.skip("a GPU is present")
+    env = {**__import__("os").environ, "JAX_PLATFORMS": ""}
+    r = subprocess.run(
+        [sys.executable, str(BENCH), "--platform", "gpu", "--out", str(tmp_path)],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1] == "bench.py: no GPU present; nothing was run"
+    assert not (tmp_path / "bench.json").exists()
