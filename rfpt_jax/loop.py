@@ -313,6 +313,7 @@ def simulate(
     checkpoint: int = 0,
     metrics: Collection[str] | None = None,
     unroll: int = 1,
+    split_state: bool = False,
 ) -> SimResult:
     """Run the closed loop for ``n_cycles`` cycles of ``dt_cycle`` seconds.
 
@@ -333,7 +334,11 @@ def simulate(
     keep their initial values (``NaN`` for ``max_abs_dG``/``gap_final``, zeros otherwise) and
     cost nothing.  :data:`BASE_METRICS` (error sums, count, divergence, solver failures) are
     always kept.  ``unroll``: cycles per iteration of the cycle loop (XLA's ``unroll``; the
-    results do not depend on it).
+    results do not depend on it).  ``split_state``: carry and integrate a small state (up to
+    :data:`SPLIT_MAX` components) component by component, which is faster under a wide
+    ``vmap`` (contiguous batch arrays, see :func:`_unpack`) and slower for a single run or a
+    narrow batch (four scalar operations for one vector one); the sweep sets it.  The results
+    are the same to the last bit or to rounding (the stage sums associate the same way).
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:
@@ -430,7 +435,8 @@ def simulate(
         carry = (xs_next, c_next, r_obs_next, jnp.asarray(True), u_applied, buf_next, m)
         return carry, record
 
-    carry0 = (_unpack(x0), c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
+    xs0 = _unpack(x0) if split_state else x0
+    carry0 = (xs0, c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
 
     if not save:
         body = lambda n, c: cycle(n, c)[0]  # noqa: E731

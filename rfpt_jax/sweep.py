@@ -376,6 +376,7 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
             substeps=cfg.substeps,
             window=cfg.window,
             metrics=SWEEP_METRICS,
+            split_state=True,  # a wide vmap: contiguous per-component batch arrays
         )
         finals = {} if exp.final_metrics is None else exp.final_metrics(res.final_state, p)
         return res.metrics, dict(finals)

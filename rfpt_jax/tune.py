@@ -39,10 +39,11 @@ loop produced NaN) is stopped at its last finite point and reported (``status``,
 non-finite at the initial point there is nothing to tune: :class:`TuneConfigError`.
 
 **Memory.**  Reverse mode through ``n`` cycles stores every cycle's residuals unless the loop
-is checkpointed: ``checkpoint = "auto"`` (default) runs segments of ``B = ceil(sqrt(n))``
-cycles under ``jax.checkpoint`` (``simulate(..., checkpoint=B)``), so a gradient needs memory
-for ``O(sqrt n)`` cycles and costs about one extra forward run.  :func:`gradient_cost` reports
-XLA's temporary memory of the compiled gradient and its wall time relative to one forward run.
+is checkpointed: ``checkpoint = "auto"`` (default) runs segments of
+``B = min(ceil(sqrt(n)), 32)`` cycles under ``jax.checkpoint`` (``simulate(..., checkpoint=B)``),
+so a gradient needs memory for ``O(n / B + B)`` cycles and costs about one extra forward run.
+:func:`gradient_cost` reports XLA's temporary memory of the compiled gradient and its wall
+time relative to one forward run.
 
 Config (TOML, ``sweeps/tune-*.toml``)::
 
@@ -473,9 +474,16 @@ def load_config(path: Any) -> TuneConfig:
     return parse_config(load_toml(path, "tune file", TuneConfigError))
 
 
+#: the longest checkpointed segment "auto" picks: on the 2-core CPU a gradient through segments
+#: of up to 32 cycles costs about half as much as through 48 or more (scripts/bench_gradient.py,
+#: docs/engine.md), for a carry per segment more memory (a few hundred bytes each)
+SEGMENT_MAX = 32
+
+
 def default_checkpoint(n_cycles: int) -> int:
-    """Cycles per checkpointed segment, ``ceil(sqrt(n))`` (0: no checkpointing below 100)."""
-    return 0 if n_cycles < 100 else math.isqrt(n_cycles - 1) + 1
+    """Cycles per checkpointed segment, ``min(ceil(sqrt(n)), SEGMENT_MAX)`` (0: no
+    checkpointing below 100 cycles)."""
+    return 0 if n_cycles < 100 else min(math.isqrt(n_cycles - 1) + 1, SEGMENT_MAX)
 
 
 # ------------------------------------------------------------------------------ objective
@@ -567,6 +575,10 @@ def build_problem(cfg: TuneConfig) -> Problem:
     run = cfg.run
     n_cycles = cfg.n_cycles
 
+    # only what the objective reads is accumulated: a leaner loop carry, forward and backward
+    used = {"sum_sq_u"} if obj.effort else set()
+    used |= {"sum_reversal"} if obj.reversal else set()
+
     def metrics(theta, p):
         for spec in cfg.params:
             p = replace_leaf(p, spec.path, spec.from_z(theta[spec.name]))
@@ -579,6 +591,7 @@ def build_problem(cfg: TuneConfig) -> Problem:
             substeps=run.substeps,
             window=run.window,
             checkpoint=cfg.checkpoint,
+            metrics=used,
         )
         return res.metrics
 

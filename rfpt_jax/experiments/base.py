@@ -218,6 +218,7 @@ def run_loop(
     save_every: int = 1,
     checkpoint: int = 0,
     metrics: Collection[str] | None = None,
+    split_state: bool = False,
 ) -> SimResult:
     """:func:`simulate` of ``controller`` on the experiment's plant, from its initial state,
     with its tracking errors and ``substeps`` fixed Tsit5 steps per cycle (traceable in ``p``:
@@ -236,6 +237,7 @@ def run_loop(
         save=save,
         checkpoint=checkpoint,
         metrics=metrics,
+        split_state=split_state,
     )
 
 
