@@ -337,8 +337,9 @@ def simulate(
     results do not depend on it).  ``split_state``: carry and integrate a small state (up to
     :data:`SPLIT_MAX` components) component by component, which is faster under a wide
     ``vmap`` (contiguous batch arrays, see :func:`_unpack`) and slower for a single run or a
-    narrow batch (four scalar operations for one vector one); the sweep sets it.  The results
-    are the same to the last bit or to rounding (the stage sums associate the same way).
+    narrow batch (four scalar operations for one vector one).  The arithmetic is the same but
+    XLA fuses it differently, so results agree to rounding, not to the last bit (on a
+    chattering or unstable point rounding differences grow, as between any two builds).
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:

@@ -345,8 +345,15 @@ SWEEP_METRICS = frozenset(
 )
 
 
-def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Callable:
+def batch_function(
+    cfg: SweepConfig, devices: Sequence[Any] | None = None, *, split_state: bool = False
+) -> Callable:
     """``f(columns) -> (Metrics, {name: array})`` for a batch (columns: one array per axis).
+
+    ``split_state=True`` runs the engine's per-component layout (:func:`rfpt_jax.simulate`),
+    faster under a wide batch but not bit-identical: XLA fuses it differently, and on the
+    chattering and false-fixed-point points, where rounding differences grow, a few classes
+    of the ch. 6 G2 sweep change; so the sweep's default stays the vector layout.
 
     The dict holds the experiment's ``final_metrics`` of each point's final state (e.g. the
     stopping distance of ch. 12), empty when it has none.  Compiled once per batch shape;
@@ -376,7 +383,7 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
             substeps=cfg.substeps,
             window=cfg.window,
             metrics=SWEEP_METRICS,
-            split_state=True,  # a wide vmap: contiguous per-component batch arrays
+            split_state=split_state,
         )
         finals = {} if exp.final_metrics is None else exp.final_metrics(res.final_state, p)
         return res.metrics, dict(finals)

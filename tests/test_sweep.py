@@ -10,6 +10,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 import xarray as xr
@@ -21,6 +22,8 @@ from rfpt_jax.params import set_path
 from rfpt_jax.stability import classify
 
 EXP = get("ch6-duffing")
+#: rms_e1 of the thesis point (A = 1e-2, K = -100, Lambda = 5) in sweeps/ch6-duffing-g2.toml
+EXP_G2_THESIS_RMS_E1 = 6.472811623197804e-05
 
 # 8 points, one of each class on 5 s (window [2, 5] s): A = 1e-4 bounded (contractive but
 # slow), 1e-2 converged (the thesis point), 2.5e-2 chattering (|G'| > 1, sign flips each
@@ -302,3 +305,58 @@ def test_cli_missing_file_and_report_of_nothing(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert cli.main(["report", str(tmp_path)]) == 2
     assert "no results.zarr" in capsys.readouterr().err
+
+
+def test_ch6_g2_sweep_classes_regression(tmp_path):
+    """The README's ch. 6 G2 sweep (450 points, 20 s): class counts and the thesis point's RMS
+    as before the lean engine (issue 14), so engine work cannot silently move the classes."""
+    cfg = sweep.load_config(Path(__file__).resolve().parents[1] / "sweeps" / "ch6-duffing-g2.toml")
+    plan = sweep.run_sweep(cfg, tmp_path / "g2", devices=None)
+    assert sweep.class_counts(plan) == {
+        "bounded": 68,
+        "chattering": 13,
+        "converged": 48,
+        "diverged": 64,
+        "false_fixed_point": 257,
+    }
+    ds = xr.open_zarr(plan.store)
+    at = dict(zip([a.name for a in cfg.axes], (1e-2, -100.0, 5.0), strict=True))
+    point = ds.sel(at, method="nearest")
+    assert str(point.stability.values) == "converged"
+    assert float(point.rms_e1) == pytest.approx(EXP_G2_THESIS_RMS_E1, rel=1e-9)
+
+
+def test_lean_sweep_metrics_equal_the_full_engine():
+    """The sweep accumulates only the metrics it stores; each equals the full engine's to the
+    bit, and the opt-in per-component layout agrees to rounding on contractive points."""
+    import jax.numpy as jnp
+
+    from rfpt_jax.experiments.base import run_loop
+
+    cfg = sweep.parse_config(
+        {
+            "experiment": "ch6-duffing", "controller": "C6", "horizon": 1.0, "window": [0.5, 1.0],
+            "grid": {"rfpt.A": {"values": [1e-4, 1e-2, 2.5e-2, 1.0]},
+                     "rfpt.K": {"values": [-100.0, 1e10]}},
+        }
+    )  # fmt: skip
+    cols = [jnp.asarray(c) for c in sweep.block_columns(cfg, (slice(0, 4), slice(0, 2)), 8)]
+    lean, _ = sweep.batch_function(cfg)(cols)
+    split, _ = sweep.batch_function(cfg, split_state=True)(cols)
+    controller = EXP.controllers["C6"]()
+    base = sweep.as_arrays(EXP.params)
+
+    def full(a, k):
+        p = sweep.replace_leaf(sweep.replace_leaf(base, "rfpt.G2.A", a), "rfpt.G2.K", k)
+        return run_loop(EXP, controller, p, dt_cycle=cfg.dt_cycle, n_cycles=1000,
+                        substeps=cfg.substeps, window=cfg.window).metrics  # fmt: skip
+
+    ref = jax.jit(jax.vmap(full))(*cols)
+    for name in sweep.SWEEP_METRICS | {"sum_sq", "count", "diverged", "diverged_at"}:
+        np.testing.assert_array_equal(np.asarray(getattr(lean, name)),
+                                      np.asarray(getattr(ref, name)), err_msg=name)  # fmt: skip
+    assert np.all(np.asarray(lean.sum_sq_u) == 0.0)  # not accumulated by the sweep
+    ok = np.asarray(ref.max_abs_dG) < 1.0
+    assert ok.sum() >= 2
+    np.testing.assert_allclose(np.asarray(split.rms)[ok], np.asarray(ref.rms)[ok], rtol=1e-12)
+    np.testing.assert_array_equal(np.asarray(split.diverged), np.asarray(ref.diverged))
