@@ -51,6 +51,7 @@ import jax
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
 from rfpt_jax import sweep, tune
+from rfpt_jax.compile_cache import enable_compilation_cache
 from rfpt_jax.config import ConfigError
 from rfpt_jax.experiments.registry import ExperimentError, get, names
 from rfpt_jax.experiments.runner import parse_number, run_experiment
@@ -346,6 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Neither leaves a half-written output behind.
     """
     enable_x64()  # (importing rfpt_jax did already; kept for a caller that turned it off)
+    enable_compilation_cache()  # a second identical run or sweep skips XLA compilation
     if hasattr(signal, "SIGXFSZ"):  # a file-size limit: EFBIG from write(), not a dead process
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:

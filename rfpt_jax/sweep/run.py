@@ -122,8 +122,21 @@ def use_all_cpu_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
-def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Callable:
+#: the in-loop metrics a sweep stores (``metrics_to_arrays``); the tune's penalties are not
+SWEEP_METRICS = frozenset(
+    {"max_abs", "max_abs_dG", "noncontractive", "chatter", "gap_final", "max_abs_u"}
+)
+
+
+def batch_function(
+    cfg: SweepConfig, devices: Sequence[Any] | None = None, *, split_state: bool = False
+) -> Callable:
     """``f(columns) -> (Metrics, {name: array})`` for a batch (columns: one array per axis).
+
+    ``split_state=True`` runs the engine's per-component layout (:func:`rfpt_jax.simulate`),
+    faster under a wide batch but not bit-identical: XLA fuses it differently, and on the
+    chattering and false-fixed-point points, where rounding differences grow, a few classes
+    of the ch. 6 G2 sweep change; so the sweep's default stays the vector layout.
 
     The dict holds the experiment's ``final_metrics`` of each point's final state (e.g. the
     stopping distance of ch. 12), empty when it has none.  Compiled once per batch shape;
@@ -148,6 +161,8 @@ def batch_function(cfg: SweepConfig, devices: Sequence[Any] | None = None) -> Ca
             n_cycles=n_cycles,
             substeps=cfg.substeps,
             window=cfg.window,
+            metrics=SWEEP_METRICS,
+            split_state=split_state,
         )
         finals = {} if exp.final_metrics is None else exp.final_metrics(res.final_state, p)
         return res.metrics, dict(finals)
@@ -591,11 +606,12 @@ def _run_local(cfg, plan, devices, progress) -> SweepPlan:
     n_dev = 1 if devices is None else len(devices)
     size = padded_size(plan.block, n_dev)
     todo = list(plan.pending())
-    t0 = time.perf_counter()
+    if todo:
+        cols = [jnp.asarray(c) for c in block_columns(cfg, todo[0], size)]
+    t0 = time.perf_counter()  # compile_s: tracing, lowering and XLA (or the persistent cache)
     fn = batch_function(cfg, devices)
     compile_s = 0.0
     if todo:
-        cols = [jnp.asarray(c) for c in block_columns(cfg, todo[0], size)]
         fn = fn.lower(cols).compile()
         compile_s = time.perf_counter() - t0
     t1 = time.perf_counter()

@@ -45,10 +45,11 @@ loop produced NaN) is stopped at its last finite point and reported (``status``,
 non-finite at the initial point there is nothing to tune: :class:`TuneConfigError`.
 
 **Memory.**  Reverse mode through ``n`` cycles stores every cycle's residuals unless the loop
-is checkpointed: ``checkpoint = "auto"`` (default) runs segments of ``B = ceil(sqrt(n))``
-cycles under ``jax.checkpoint`` (``simulate(..., checkpoint=B)``), so a gradient needs memory
-for ``O(sqrt n)`` cycles and costs about one extra forward run.  :func:`gradient_cost` reports
-XLA's temporary memory of the compiled gradient and its wall time relative to one forward run.
+is checkpointed: ``checkpoint = "auto"`` (default) runs segments of
+``B = min(ceil(sqrt(n)), 32)`` cycles under ``jax.checkpoint`` (``simulate(..., checkpoint=B)``),
+so a gradient needs memory for ``O(n / B + B)`` cycles and costs about one extra forward run.
+:func:`gradient_cost` reports XLA's temporary memory of the compiled gradient and its wall
+time relative to one forward run.
 
 Config (TOML, ``sweeps/tune-*.toml``)::
 

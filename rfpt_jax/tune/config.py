@@ -371,6 +371,13 @@ def load_config(path: Any) -> TuneConfig:
     return parse_config(load_toml(path, "tune file", TuneConfigError), Path(path).resolve().parent)
 
 
+#: the longest checkpointed segment "auto" picks: on the 2-core CPU a gradient through segments
+#: of up to 32 cycles costs about half as much as through 48 or more (scripts/bench_gradient.py,
+#: docs/engine.md), for a carry per segment more memory (a few hundred bytes each)
+SEGMENT_MAX = 32
+
+
 def default_checkpoint(n_cycles: int) -> int:
-    """Cycles per checkpointed segment, ``ceil(sqrt(n))`` (0: no checkpointing below 100)."""
-    return 0 if n_cycles < 100 else math.isqrt(n_cycles - 1) + 1
+    """Cycles per checkpointed segment, ``min(ceil(sqrt(n)), SEGMENT_MAX)`` (0: no
+    checkpointing below 100 cycles)."""
+    return 0 if n_cycles < 100 else min(math.isqrt(n_cycles - 1) + 1, SEGMENT_MAX)

@@ -98,6 +98,10 @@ def build_problem(cfg: TuneConfig) -> Problem:
     run = cfg.run
     n_cycles = cfg.n_cycles
 
+    # only what the objective reads is accumulated: a leaner loop carry, forward and backward
+    used = {"sum_sq_u"} if obj.effort else set()
+    used |= {"sum_reversal"} if obj.reversal else set()
+
     def metrics(theta, p):
         for spec in cfg.params:
             p = replace_leaf(p, spec.path, spec.from_z(theta[spec.name]))
@@ -110,6 +114,7 @@ def build_problem(cfg: TuneConfig) -> Problem:
             substeps=run.substeps,
             window=run.window,
             checkpoint=cfg.checkpoint,
+            metrics=used,
         )
         return res.metrics
 
