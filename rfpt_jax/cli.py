@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import socket
 import sys
 from collections.abc import Sequence
 
@@ -238,6 +239,25 @@ def _progress_bar() -> Progress:
     )
 
 
+def _check_reachable(address: str) -> None:
+    """A ``tcp://HOST:PORT`` (or ``HOST:PORT``) scheduler must accept a TCP connection within
+    :data:`SCHEDULER_TIMEOUT_S`; checked with a plain socket before Dask starts its own event
+    loop (which, on a loaded machine, can itself take longer than the timeout)."""
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme != "tcp":  # tls://, inproc://, ucx://: left to Dask
+        return
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise UsageError(f"--scheduler {address!r}: expected tcp://HOST:PORT")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), SCHEDULER_TIMEOUT_S).close()
+    except OSError as e:
+        reason = e.strerror or str(e) or type(e).__name__
+        raise UsageError(f"--scheduler {address!r}: cannot connect: {reason}") from None
+
+
 def _dask_client(args: argparse.Namespace):
     """A Dask client for ``--dask-workers`` or ``--scheduler`` (and the local cluster to close),
     or one line naming the missing extra or the address that does not answer."""
@@ -249,6 +269,7 @@ def _dask_client(args: argparse.Namespace):
             "pip install 'rfpt_jax[dask]'"
         ) from None
     if args.scheduler:
+        _check_reachable(args.scheduler)
         try:
             return Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S), None
         except (OSError, TimeoutError, ValueError, TypeError) as e:
