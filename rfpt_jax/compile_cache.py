@@ -19,6 +19,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import jax
+
 ENV = "RFPT_JAX_CACHE_DIR"
 _OFF = {"", "0", "off", "none", "false", "no"}
 #: executables that took at least this long to compile are cached (JAX's default is 1 s)
@@ -38,8 +40,6 @@ def cache_dir() -> Path | None:
 def enable_compilation_cache() -> Path | None:
     """Point JAX's persistent compilation cache at :func:`cache_dir`; returns it (or ``None``
     when disabled or not creatable).  Call before the first compilation."""
-    import jax
-
     path = cache_dir()
     if path is None:
         return None
