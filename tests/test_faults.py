@@ -422,13 +422,13 @@ def test_rerun_of_a_complete_sweep_keeps_its_timings(reference, tmp_path):
         # compute: the second block's simulation
         (
             "compute",
-            "sweep.compute_block = lambda *a, _n=[0], _f=sweep.compute_block: "
+            "sweep.compute_block = lambda *a, _n=[], _f=sweep.compute_block: "
             "(_f(*a), _n.append(1)) if len(_n) < 1 else kill()",
         ),  # fmt: skip
         # writing: the second block's data is in the store, its marker is not
         (
             "write",
-            "sweep.block_record = lambda *a, _n=[0], _f=sweep.block_record: "
+            "sweep.block_record = lambda *a, _n=[], _f=sweep.block_record: "
             "_f(*a) if _n.append(1) or len(_n) < 2 else kill()",
         ),  # fmt: skip
     ],

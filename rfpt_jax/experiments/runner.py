@@ -96,19 +96,21 @@ def parse_assignment(text: str) -> tuple[str, str]:
     return path, value
 
 
-def parse_controllers(text: str | None, known: Sequence[str]) -> tuple[str, ...]:
-    """The ``--controllers`` list, in the given order without repeats; all if ``None``."""
-    if text is None:
-        return tuple(known)
+def _pick(text: str, known: Sequence[str], what: str) -> tuple[str, ...]:
+    """The names of a comma-separated ``--{what}s`` list, in order without repeats; each must
+    be one of ``known``."""
     names = [c.strip() for c in text.split(",") if c.strip()]
     if not names:
-        raise RunError("--controllers: no controller named")
+        raise RunError(f"--{what}s: no {what} named")
     unknown = [c for c in names if c not in known]
     if unknown:
-        raise RunError(
-            f"unknown controller {', '.join(map(repr, unknown))}; known: {', '.join(known)}"
-        )
+        raise RunError(f"unknown {what} {', '.join(map(repr, unknown))}; known: {', '.join(known)}")
     return tuple(dict.fromkeys(names))
+
+
+def parse_controllers(text: str | None, known: Sequence[str]) -> tuple[str, ...]:
+    """The ``--controllers`` list, in the given order without repeats; all if ``None``."""
+    return tuple(known) if text is None else _pick(text, known, "controller")
 
 
 def plan_run(
@@ -293,15 +295,7 @@ def parse_cases(text: str | None, exp: Experiment, sets: Sequence[str]) -> tuple
     elif not known:
         raise RunError(f"--cases: experiment {exp.name!r} has no cases")
     else:
-        names = [c.strip() for c in text.split(",") if c.strip()]
-        if not names:
-            raise RunError("--cases: no case named")
-        unknown = [c for c in names if c not in known]
-        if unknown:
-            raise RunError(
-                f"unknown case {', '.join(map(repr, unknown))}; known: {', '.join(known)}"
-            )
-        chosen = tuple(dict.fromkeys(names))
+        chosen = _pick(text, known, "case")
     selected = [exp.case(n) for n in (chosen or known)]
     for text_set in sets:
         path = text_set.partition("=")[0].strip()

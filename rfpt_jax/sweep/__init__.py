@@ -26,6 +26,7 @@ from rfpt_jax.sweep.run import compute_block as compute_block
 from rfpt_jax.sweep.run import metrics_to_arrays as metrics_to_arrays
 from rfpt_jax.sweep.run import prepare as prepare
 from rfpt_jax.sweep.run import read_attrs as read_attrs
+from rfpt_jax.sweep.run import read_block as read_block
 from rfpt_jax.sweep.run import run_sweep as run_sweep
 from rfpt_jax.sweep.run import sweep_directory as sweep_directory
 from rfpt_jax.sweep.run import use_all_cpu_cores as use_all_cpu_cores

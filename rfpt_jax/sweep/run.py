@@ -325,18 +325,22 @@ def _result_vars(cfg: SweepConfig) -> list[str]:
     return var_names(exp.error_names, exp.final_metric_names)
 
 
-def block_record(group, names: Sequence[str], sl: tuple[slice, ...]) -> dict[str, Any]:
-    """What a block's done-marker records of its data as stored: the number of points, how
-    many have a finite primary RMS and a class, and a SHA-256 of every variable's bytes."""
+def read_block(group, names: Sequence[str], sl: tuple[slice, ...]) -> dict[str, np.ndarray]:
+    """The block's region of every result variable, as stored (``group``: a zarr group or the
+    plan's :meth:`SweepPlan.arrays`)."""
+    return {v: np.ascontiguousarray(group[v][sl]) for v in names}
+
+
+def block_record(arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """What a block's done-marker records of its data as stored (``arrays`` from
+    :func:`read_block`): the number of points, how many have a finite primary RMS and a class,
+    the class counts, and a SHA-256 of every variable's bytes."""
     h = hashlib.sha256()
-    arrays = {}
-    for v in names:
-        arr = np.ascontiguousarray(group[v][sl])
-        arrays[v] = arr
+    for v, arr in arrays.items():
         h.update(v.encode())
         h.update(arr.dtype.str.encode())
         h.update(arr.tobytes())
-    primary = next(v for v in names if v.startswith("rms_"))
+    primary = next(v for v in arrays if v.startswith("rms_"))
     classes, counts = np.unique(arrays["stability"], return_counts=True)
     return {
         "points": int(arrays[primary].size),
@@ -367,7 +371,7 @@ def verify_block(plan: SweepPlan, group, names: Sequence[str], sl: tuple[slice, 
     corrupt chunk, or a marker without data, is False)."""
     try:
         recorded = json.loads(plan.mark(sl).read_text())
-        return block_record(group, names, sl) == recorded
+        return block_record(read_block(group, names, sl)) == recorded
     except Exception:  # unreadable marker or chunk (blosc, zarr, OS): not done
         return False
 
@@ -541,12 +545,12 @@ def write_block(plan: SweepPlan, sl: tuple[slice, ...], arrays: Mapping[str, np.
     data = {k: np.asarray(v)[:n].reshape(shape) for k, v in arrays.items()}
     for k, v in data.items():
         stored[k][sl] = v
+    back = read_block(stored, list(stored), sl)  # read once: compared, then recorded
     for k, v in data.items():
-        back = stored[k][sl]
-        if not np.array_equal(back, v, equal_nan=back.dtype.kind == "f"):
+        if not np.array_equal(back[k], v, equal_nan=back[k].dtype.kind == "f"):
             raise OSError(errno.EIO, f"block {block_id(sl)} of {k} did not read back as written",
                           str(plan.store))  # fmt: skip
-    write_json(plan.mark(sl), block_record(stored, list(stored), sl))
+    write_json(plan.mark(sl), block_record(back))
 
 
 def compute_block(plan: SweepPlan, sl: tuple[slice, ...], fn: Callable, size: int) -> None:
