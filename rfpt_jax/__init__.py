@@ -13,7 +13,7 @@ RFPT's large ``K`` and small ``A`` cancel catastrophically in float32.
 * controller builders: :func:`inverse_dynamics`, :func:`response_rfpt`, :func:`force_rfpt`,
   :func:`fixed_point_mrac`, :func:`recalculated`, and :func:`sensed` (noisy sensors);
 * experiments: :class:`Experiment`, :class:`Settings`, :class:`Case`, :class:`Claim`,
-  :func:`get` (by name or reference), :func:`register`;
+  :class:`Reading`, :func:`get` (by name or reference), :func:`register`;
 * the jobs: :func:`run_experiment` (``rfpt run``), :func:`run_sweep` (``rfpt sweep``),
   :func:`tune` (``rfpt tune``; the subpackage :mod:`rfpt_jax.tune`, which is callable).
 
@@ -37,6 +37,7 @@ from rfpt_jax.controllers import response_rfpt as response_rfpt
 from rfpt_jax.experiments.base import Case as Case
 from rfpt_jax.experiments.base import Claim as Claim
 from rfpt_jax.experiments.base import Experiment as Experiment
+from rfpt_jax.experiments.base import Reading as Reading
 from rfpt_jax.experiments.base import Settings as Settings
 from rfpt_jax.experiments.registry import ExperimentError as ExperimentError
 from rfpt_jax.experiments.registry import get as get

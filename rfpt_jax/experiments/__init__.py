@@ -7,7 +7,7 @@
 
 from __future__ import annotations
 
-from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings
+from rfpt_jax.experiments.base import Case, Claim, Experiment, Reading, Settings
 from rfpt_jax.experiments.registry import (
     BUILTIN_NAMES,
     ENTRY_POINT_GROUP,
@@ -25,6 +25,7 @@ __all__ = [
     "EXPERIMENTS",
     "Case",
     "Claim",
+    "Reading",
     "Experiment",
     "ExperimentError",
     "Settings",

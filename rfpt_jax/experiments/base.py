@@ -122,6 +122,30 @@ class Case:
     settings: Mapping[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Reading:
+    """A named set of the choices the thesis leaves open, under which claims are measured again.
+
+    A claim that does not hold under the experiment's defaults may hold under another reading
+    of the text (a misprinted constant, an unstated integrator, a controller structure the text
+    describes only in words).  A reading names those choices so that the claims ledger
+    (``scripts/reproduce_thesis.py``) can run them and report each measured value:
+
+    * ``overrides``: dotted parameter paths -> values, applied as ``--set`` would be;
+    * ``settings``: run settings replaced (``{"horizon": 20.0}``);
+    * ``experiment``: a reference (:mod:`rfpt_jax.experiments.registry`) to a variant
+      experiment, for a structural choice (another controller form), ``None``: this one;
+    * ``claims``: the indices into ``Experiment.claims`` the reading bears on (empty: all).
+    """
+
+    name: str
+    description: str
+    overrides: Mapping[str, float] = field(default_factory=dict)
+    settings: Mapping[str, float] = field(default_factory=dict)
+    experiment: str | None = None
+    claims: tuple[int, ...] = ()
+
+
 @dataclass(frozen=True, kw_only=True)
 class Experiment:
     """A plant, its parameters and controllers, and how a run of it is measured.
@@ -182,6 +206,8 @@ class Experiment:
     sweep_heatmaps: tuple[str, ...] = ()
     #: labels of categorical sweep axes in reports: ``{"plant.road": {0.0: "dry", ...}}``
     axis_labels: Mapping[str, Mapping[float, str]] = field(default_factory=dict)
+    #: the readings of the thesis's open choices the claims ledger runs (:class:`Reading`)
+    readings: tuple[Reading, ...] = ()
 
     def __post_init__(self) -> None:
         controllers = {
