@@ -12,7 +12,10 @@ are constant parameters here (zero by default).
 
 The observed response is the slave acceleration ``y2'``; the approximate inverse model has the
 slave's structure with ``alpha^ = 1.5, beta^ = 0.5, delta^ = 0.1`` (ch. 6.2) and knows the
-excitation ``a cos(omega t)``.
+excitation ``a cos(omega t)``: ``a`` and ``omega`` are the plant's :attr:`known_params`, which
+the controllers hand to :meth:`Duffing.inverse` from the *plant's* parameters (the excitation
+is a known input, not a model parameter that could be wrong), so ``MODEL_PARAMS`` holds only
+``alpha, beta, delta`` and ``--set plant.omega=...`` moves the plant and the model together.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ TRUE_PARAMS: dict[str, float] = {
     "d1": 0.0,
     "d2": 0.0,
 }
-MODEL_PARAMS: dict[str, float] = {"alpha": 1.5, "beta": 0.5, "delta": 0.1, "a": 1.2, "omega": 2.0}
+#: the approximate model's own parameters (the excitation ``a, omega`` comes from the plant's)
+MODEL_PARAMS: dict[str, float] = {"alpha": 1.5, "beta": 0.5, "delta": 0.1}
 INITIAL_STATE: dict[str, float] = {"x1": 2.0, "x2": 2.0, "y1": 3.0, "y2": 3.0}
 
 
@@ -49,6 +53,7 @@ class Duffing(AbstractPlant):
 
     state_names: ClassVar[tuple[str, ...]] = ("x1", "x2", "y1", "y2")
     input_names: ClassVar[tuple[str, ...]] = ("u",)
+    known_params: ClassVar[tuple[str, ...]] = ("a", "omega")  # the excitation (3.6)-(3.7)
 
     def master_acceleration(self, t: ArrayLike, x: Array, params: Params) -> Array:
         """``x2'`` of (3.6): what a sensor on the master reports as its acceleration."""
@@ -72,7 +77,10 @@ class Duffing(AbstractPlant):
         return self.vector_field(t, x, u, params)[3:4]
 
     def inverse(self, t: ArrayLike, x: Array, r: Array, model: Params) -> Array:
-        """Approximate inverse: the force that gives slave acceleration ``r`` in the model."""
+        """Approximate inverse: the force that gives slave acceleration ``r`` in the model.
+
+        ``model`` holds ``alpha, beta, delta`` and the excitation ``a, omega`` (the
+        controllers take those two from the plant's parameters, :attr:`known_params`)."""
         m = model
         free = _duffing_acc(t, x[2], x[3], m["alpha"], m["beta"], m["delta"], m["a"], m["omega"])
         return r - free

@@ -11,7 +11,9 @@ one-step delay); ``meas.started`` is false on the first cycle, when no control h
 :class:`~rfpt_jax.kinematic.Tracking` snapshot of nominal and realized coordinates.
 
 Parameter paths used: ``params["kinematic"]["Lambda"]``, ``params["model"]`` (approximate
-plant parameters, handed to ``plant.inverse``) and ``params["rfpt"][key]`` with ``A, B, K``.
+plant parameters, handed to ``plant.inverse`` together with the plant's
+:attr:`~rfpt_jax.plant.AbstractPlant.known_params` from ``params["plant"]``, see
+:func:`model_params`) and ``params["rfpt"][key]`` with ``A, B, K``.
 
 The five structures of ch. 4 and 6 (chapter 6 labels in brackets):
 
@@ -95,6 +97,14 @@ class ControlInfo(NamedTuple):
     aux: Array | None = None
 
 
+def model_params(plant: AbstractPlant, params: Mapping[str, Any]) -> Mapping[str, Any]:
+    """What ``plant.inverse`` gets: ``params["model"]`` with the plant's ``known_params`` (a
+    known excitation) taken from ``params["plant"]``, so the model follows the plant there."""
+    if not plant.known_params:
+        return params["model"]
+    return dict(params["model"]) | {k: params["plant"][k] for k in plant.known_params}
+
+
 def _aux(transform: Transform, state) -> Array | None:
     return None if transform.aux is None else transform.aux(state)
 
@@ -148,7 +158,7 @@ def _realized(plant: AbstractPlant, meas: Measurement, params) -> Callable[[Arra
     """The true instantaneous response to the control the inverse model gives for ``r``."""
 
     def f(r):
-        u = plant.inverse(meas.t, meas.x, r, params["model"])
+        u = plant.inverse(meas.t, meas.x, r, model_params(plant, params))
         return plant.response(meas.t, plant_state(meas), u, params["plant"])
 
     return f
@@ -178,7 +188,7 @@ def inverse_dynamics(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Co
 
     def update(state, meas, params, dt):
         _, r_d, state = _desired(law, tracking, state, meas, params, dt)
-        u = plant.inverse(meas.t, meas.x, r_d, params["model"])
+        u = plant.inverse(meas.t, meas.x, r_d, model_params(plant, params))
         return ControlInfo(u=u, r_d=r_d, r=r_d), state
 
     return Controller(init, update)
@@ -205,9 +215,9 @@ def response_rfpt(
         _, r_d, law_state = _desired(law, tracking, law_state, meas, params, dt)
         g = params["rfpt"][key]
         r, g_state = transform.update(g_state, r_d, meas.r_obs, g)
-        u = plant.inverse(meas.t, meas.x, r, params["model"])
+        u = plant.inverse(meas.t, meas.x, r, model_params(plant, params))
         f = _realized(plant, meas, params)
-        dG = local_contraction(lambda x: transform.step(x, r_d, f(x), g), r)
+        dG = local_contraction(lambda x: transform.step(x, r_d, f(x), g, state=g_state), r)
         info = ControlInfo(
             u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(r, g), aux=_aux(transform, g_state)
         )
@@ -236,16 +246,16 @@ def force_rfpt(
     def update(state, meas, params, dt):
         law_state, g_state = state
         _, r_d, law_state = _desired(law, tracking, law_state, meas, params, dt)
-        u_appr = plant.inverse(meas.t, meas.x, r_d, params["model"])
-        h = plant.inverse(meas.t, meas.x, meas.r_obs, params["model"])
+        u_appr = plant.inverse(meas.t, meas.x, r_d, model_params(plant, params))
+        h = plant.inverse(meas.t, meas.x, meas.r_obs, model_params(plant, params))
         g = params["rfpt"][key]
         u, g_state = transform.update(g_state, u_appr, h, g)
 
         def h_of(v):  # what the model makes of the plant's response to force v
             r_true = plant.response(meas.t, plant_state(meas), v, params["plant"])
-            return plant.inverse(meas.t, meas.x, r_true, params["model"])
+            return plant.inverse(meas.t, meas.x, r_true, model_params(plant, params))
 
-        dG = local_contraction(lambda v: transform.step(v, u_appr, h_of(v), g), u)
+        dG = local_contraction(lambda v: transform.step(v, u_appr, h_of(v), g, state=g_state), u)
         info = ControlInfo(
             u=u, r_d=r_d, r=r_d, dG=dG, gap=transform.gap(u, g), aux=_aux(transform, g_state)
         )
@@ -275,15 +285,17 @@ def fixed_point_mrac(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Co
     def update(state, meas, params, dt):
         law_state, u_state = state
         _, r_d, law_state = _desired(law, tracking, law_state, meas, params, dt)
-        u_appr = plant.inverse(meas.t, meas.x, r_d, params["model"])
-        h = plant.inverse(meas.t, meas.x, meas.r_obs, params["model"])
+        u_appr = plant.inverse(meas.t, meas.x, r_d, model_params(plant, params))
+        h = plant.inverse(meas.t, meas.x, meas.r_obs, model_params(plant, params))
         gain = params["mrac"]["gain"]
         moved = u_state.prev + gain * (u_appr - h)
         u = jnp.where(u_state.started, moved, u_appr)
 
         def step(v):
             r_true = plant.response(meas.t, plant_state(meas), v, params["plant"])
-            return v + gain * (u_appr - plant.inverse(meas.t, meas.x, r_true, params["model"]))
+            return v + gain * (
+                u_appr - plant.inverse(meas.t, meas.x, r_true, model_params(plant, params))
+            )
 
         info = ControlInfo(u=u, r_d=r_d, r=r_d, dG=local_contraction(step, u))
         return info, (law_state, RFPTState(u, jnp.asarray(True)))
@@ -338,7 +350,7 @@ def recalculated(
         else:
             rho, g_state = transform.update(g_state, r_d, meas.r_obs, params["rfpt"][key])
         r, second_state = second_stage(rho)
-        u = plant.inverse(meas.t, meas.x, r, params["model"])
+        u = plant.inverse(meas.t, meas.x, r, model_params(plant, params))
         z = state.z + state.z_d * dt + 0.5 * r_d * dt**2
         z_d = state.z_d + r_d * dt
         new = RecalculatedState(law_state, second_state, g_state, z, z_d)
@@ -346,7 +358,9 @@ def recalculated(
             return ControlInfo(u=u, r_d=r_d, r=r), new
         g = params["rfpt"][key]
         f = _realized(plant, meas, params)
-        dG = local_contraction(lambda x: transform.step(x, r_d, f(second_stage(x)[0]), g), rho)
+        dG = local_contraction(
+            lambda x: transform.step(x, r_d, f(second_stage(x)[0]), g, state=g_state), rho
+        )
         return ControlInfo(u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(rho, g)), new
 
     return Controller(init, update, None if transform is None else key)

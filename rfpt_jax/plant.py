@@ -33,6 +33,11 @@ class AbstractPlant(eqx.Module):
 
     state_names: ClassVar[tuple[str, ...]] = ()
     input_names: ClassVar[tuple[str, ...]] = ()
+    #: true-plant parameters the controller knows exactly (a known excitation): the
+    #: controllers hand them to ``inverse`` from ``params["plant"]``
+    #: (:func:`rfpt_jax.controllers.model_params`), so ``params["model"]`` holds only what the
+    #: model may get wrong and one setting moves plant and model alike
+    known_params: ClassVar[tuple[str, ...]] = ()
 
     def __check_init__(self):
         if not self.state_names or not self.input_names:

@@ -63,10 +63,14 @@ class RFPTState(NamedTuple):
 class Transform(NamedTuple):
     """A pure ``(init, update)`` pair, with the stateless map and its false-fixed-point gap.
 
-    ``step(prev, target, observed, params)`` is one iteration without state (used to take
-    ``G'`` along a trajectory); ``gap(x, params)`` is the relative distance of ``x`` from the
-    transform's false fixed point (``-K`` for the scalar form, ``||x|| = |K|`` for the vector
-    form), near 0 when the iteration has settled there (ch. 4.3, 8.1).
+    ``step(prev, target, observed, params, state=None)`` is one iteration without state (used to
+    take ``G'`` along a trajectory); a wrapped transform (:mod:`rfpt_jax.tuning`,
+    :mod:`rfpt_jax.vs`) whose map depends on its state (the current ``zeta``, the accumulated
+    shift of ``A``) takes that state as ``state``: the state *after* the update that produced
+    ``prev``, so the map is the one that cycle applied (``None``: the initial one).
+    ``gap(x, params)`` is the relative distance of ``x`` from the transform's false fixed point
+    (``-K`` for the scalar form, ``||x|| = |K|`` for the vector form), near 0 when the
+    iteration has settled there (ch. 4.3, 8.1).
     """
 
     init: Callable[..., RFPTState]
@@ -138,7 +142,7 @@ def _vector_gap(x: Array, params: Mapping[str, ArrayLike]) -> Array:
 
 
 def _transform(step: Callable[..., Array], sigmoid: Sigmoid, gap=_scalar_gap) -> Transform:
-    def stateless(prev, target, observed, params):
+    def stateless(prev, target, observed, params, state=None):  # a plain map has no state
         return step(prev, target, observed, params["A"], params["B"], params["K"], sigmoid)
 
     def init(shape: tuple[int, ...] = ()) -> RFPTState:

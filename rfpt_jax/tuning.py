@@ -108,9 +108,14 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
     def blend(xs, w):
         return jnp.tensordot(w, xs, axes=1)
 
-    def step(prev, target, observed, params):
-        """One stateless step at the initial centre ``zeta0`` (for ``G'``)."""
-        w = weights(params["zeta0"], params["varsigma"], params["Delta"], m)
+    def step(prev, target, observed, params, state: TunedState | None = None):
+        """One step of the blend at the centre ``state`` used (for ``G'``; ``zeta0`` without a
+        state or before the first output).  The ``A_i`` are those of ``params`` (the VS wrapper
+        hands in its ``logA_shift``)."""
+        zeta = params["zeta0"]
+        if state is not None:
+            zeta = jnp.where(jnp.isnan(state.zeta_used), zeta, state.zeta_used)
+        w = weights(zeta, params["varsigma"], params["Delta"], m)
         return blend(candidates(prev, target, observed, params), w)
 
     def init(shape: tuple[int, ...] = ()) -> TunedState:

@@ -96,8 +96,13 @@ def stabilized(inner: Transform, sigma_vs: Sigmoid = tanh) -> Transform:
         new = VSState(inner_state, u, state.prev, buf, shift, jnp.asarray(True), H)
         return u, new
 
-    def step(prev, target, observed, params):
-        return saturate(inner.step(prev, target, observed, params), params)
+    def step(prev, target, observed, params, state: VSState | None = None):
+        """The saturated inner map with the ``A_i`` pushed down by the shift ``state`` had
+        reached (none without a state) and the inner transform at its own state."""
+        if state is None:
+            return saturate(inner.step(prev, target, observed, params), params)
+        p = inner_params(params, state.shift, jnp.asarray(True))
+        return saturate(inner.step(prev, target, observed, p, state=state.inner), params)
 
     def aux(state: VSState) -> Array:
         own = jnp.stack([state.buf, state.shift, jnp.sum(state.raw)])

@@ -17,7 +17,12 @@ import math
 
 import pytest
 
+from rfpt_jax import controllers as ctl
+from rfpt_jax import kinematic
 from rfpt_jax.experiments import base, get
+from rfpt_jax.experiments import ch6_duffing as ch6
+from rfpt_jax.params import set_path
+from rfpt_jax.plants.duffing import Duffing
 
 EXP = get("ch6-duffing")
 NAMES = ("C1", "C2", "C3", "C4", "C5", "C6")
@@ -102,3 +107,41 @@ def test_full_50s_reproduction():
     assert 0.8 < measured["C4/C6"] < 1.2  # ~0.97; thesis: <= 0.67
     assert measured["C2/C3"] < 0.01  # ~6e-4; thesis: C2 fails
     assert [c["holds"] for c in summ["claims"]] == [True, True, False, False, True]
+
+
+@pytest.mark.parametrize("omega", [2.0, 4.0 * math.pi])
+def test_one_omega_setting_drives_model_and_plant_alike(omega):
+    """``plant.omega`` is the excitation of both the plant and the controller's model (the
+    excitation is known, ``Duffing.known_params``).  With the model's own parameters set to the
+    slave's, C3 is exact inverse dynamics: the PD error decays to the one-cycle-delay floor
+    (~2e-4 over [2 s, 4 s]).  Were the model still driven at 2 rad/s while the plant runs at
+    4 pi rad/s, the forcing mismatch 1.2 (cos 4 pi t - cos 2 t) would leave a larger error."""
+    params = EXP.params
+    for path, v in (
+        ("plant.omega", omega),
+        ("model.alpha", 0.8),
+        ("model.beta", 1.5),
+        ("model.delta", 0.3),
+    ):
+        params = set_path(params, path, v)
+    assert "omega" not in params["model"]
+    settings = dataclasses.replace(EXP.settings, horizon=4.0, window_start=2.0)
+    m = base.simulate_controller(EXP, "C3", params, settings).metrics
+    assert m["rms_e1"] < 1e-3, m["rms_e1"]
+    # the same run with the model's excitation frozen at 2 rad/s misses by orders
+    if omega != 2.0:
+        stale = dataclasses.replace(
+            EXP,
+            controllers={
+                "C3": lambda: ctl.inverse_dynamics(_OwnExcitation(), kinematic.pd, ch6.tracking)
+            },
+        )
+        own = dict(params) | {"model": dict(params["model"]) | {"a": 1.2, "omega": 2.0}}
+        bad = base.simulate_controller(stale, "C3", own, settings).metrics
+        assert bad["rms_e1"] > 20 * m["rms_e1"], (bad["rms_e1"], m["rms_e1"])
+
+
+class _OwnExcitation(Duffing):
+    """The old Duffing model, which kept its own ``a, omega`` in ``params["model"]``."""
+
+    known_params = ()

@@ -107,8 +107,11 @@ def test_inverse_is_exact_with_true_params():
 
 
 def test_inverse_is_approximate_with_thesis_model():
-    model = {k: jnp.asarray(v) for k, v in MODEL_PARAMS.items()}
-    assert MODEL_PARAMS == {"alpha": 1.5, "beta": 0.5, "delta": 0.1, "a": 1.2, "omega": 2.0}
+    # the excitation is known to the controller: it comes from the plant's parameters
+    assert MODEL_PARAMS == {"alpha": 1.5, "beta": 0.5, "delta": 0.1}
+    assert Duffing.known_params == ("a", "omega")
+    excitation = {k: TRUE_PARAMS[k] for k in Duffing.known_params}
+    model = {k: jnp.asarray(v) for k, v in (MODEL_PARAMS | excitation).items()}
     x = jnp.asarray(X0)
     r = jnp.array([1.0])
     u = PLANT.inverse(0.0, x, r, model)

@@ -122,3 +122,46 @@ def test_vmap_and_grad_without_nan():
     g = jax.grad(run, argnums=(0, 1))(jnp.asarray(-3.0), jnp.asarray(1.0))
     assert all(np.isfinite(float(x)) for x in g)
     assert float(g[0]) != 0.0
+
+
+def _fd(fn, x0, h=1e-4):
+    """Central finite difference of a scalar map of a ``(1,)`` input."""
+    e = jnp.asarray([h])
+    return float((fn(x0 + e) - fn(x0 - e))[0] / (2 * h))
+
+
+def test_step_derivative_is_taken_at_the_current_zeta():
+    """``|G'|`` from ``step(..., state=)`` equals a finite difference of the cycle the tuned
+    transform actually applied at a centre far from ``zeta0`` (ch. 7 grid: at ``zeta = 7.2``
+    the blend is dominated by ``A_9 = 10^-4.4``, at ``zeta0 = 4`` by ``A_5 = 1e-6``)."""
+    p = _p(
+        {
+            "B": 1.0,
+            "K": -3.2e4,
+            "logA0": -8.0,
+            "dlogA": 0.4,
+            "Delta": 0.8,
+            "varsigma": 0.4,
+            "zeta0": 4.0,
+            "v_zeta": 200.0,
+        }
+    )
+    tr = tuning.tuned(rfpt.g2(), 10, 1e-3)
+    target = jnp.asarray([0.3])
+
+    def f(x):  # the plant's response to the deformed desired response
+        return 0.8 * x + 0.05
+
+    pre = tr.init((1,))._replace(started=jnp.asarray(True), zeta=jnp.asarray(7.2))
+    x0 = jnp.asarray([0.4])
+
+    def applied(x):
+        return tr.update(pre._replace(prev=x), target, f(x), p)[0]
+
+    fd = _fd(applied, x0)
+    post = tr.update(pre._replace(prev=x0), target, f(x0), p)[1]
+    assert float(post.zeta_used) == pytest.approx(7.2)
+    dG = float(rfpt.local_contraction(lambda x: tr.step(x, target, f(x), p, state=post), x0))
+    assert dG == pytest.approx(abs(fd), rel=1e-6)
+    stale = float(rfpt.local_contraction(lambda x: tr.step(x, target, f(x), p), x0))
+    assert abs(stale - abs(fd)) > 0.3  # the initial centre's weights give another A

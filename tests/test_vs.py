@@ -131,3 +131,34 @@ def test_chattering_episodes():
     assert end == pytest.approx(0.30)
     assert peak == pytest.approx(5.0)
     assert s["longest_s"] == pytest.approx(0.11)
+
+
+def test_step_derivative_includes_the_accumulated_a_shift():
+    """After the VS wrapper has pushed every ``A_i`` down by 100x (``shift = 2``), ``|G'|`` from
+    ``step(..., state=)`` equals a finite difference of the cycle it actually applies; the
+    unshifted map (``|G'| ~ 6`` for this response) would say non-contractive."""
+    p = _p(PT | VS)
+    tr = vs.stabilized(tuning.tuned(rfpt.g1(), 3, 1e-3))
+    target = jnp.asarray([10.0])
+
+    def h_of(u):  # what the model makes of the plant's response to force u
+        return 1.0 * u + 2.0
+
+    u0 = jnp.asarray([12.0])
+    inner = tr.init((1,)).inner._replace(started=jnp.asarray(True), zeta=jnp.asarray(1.0))
+    pre = tr.init((1,))._replace(
+        inner=inner, prev2=u0, buf=jnp.asarray(1.0), shift=jnp.asarray(2.0), started=True
+    )
+
+    def applied(u):
+        return tr.update(pre._replace(prev=u), target, h_of(u), p)[0]
+
+    e = 1e-4
+    fd = float((applied(u0 + e) - applied(u0 - e))[0] / (2 * e))
+    post = tr.update(pre._replace(prev=u0), target, h_of(u0), p)[1]
+    assert float(post.shift) == pytest.approx(2.0)  # no chattering: the shift is kept
+    dG = float(rfpt.local_contraction(lambda u: tr.step(u, target, h_of(u), p, state=post), u0))
+    assert dG == pytest.approx(abs(fd), rel=1e-6)
+    assert dG < 1.0
+    unshifted = float(rfpt.local_contraction(lambda u: tr.step(u, target, h_of(u), p), u0))
+    assert unshifted > 3.0
