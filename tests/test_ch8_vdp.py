@@ -45,3 +45,13 @@ def test_weights_zeta_and_shift_in_trajectory(runs):
     assert set(steps.tolist()) <= {0, 1}
     assert shift[-1] > 0.0
     assert runs["C1"].result.trajectory.aux.shape == (SHORT.n_cycles, 0)
+
+
+def test_c2_converges_contractive(runs):
+    """|G'| is taken at the A the VS wrapper has pushed down and the ζ the tuning uses: C2
+    converges, so its iteration contracts (before the fix, which took G' at the initial A,
+    max |G'| was 14.9 and every cycle counted as non-contractive; now 0.62 and 0 over 20 s)."""
+    m = runs["C2"].metrics
+    assert m["stability"] == "converged"
+    assert m["max_abs_dG"] < 1.0
+    assert m["noncontractive_fraction"] == 0.0
