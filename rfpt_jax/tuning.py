@@ -21,6 +21,14 @@ plain transform; ``logA0`` and ``dlogA`` give the grid ``A_i = 10^(logA0 + i dlo
 cycle time ``dt`` are static arguments of :func:`tuned`.  An optional ``logA_shift`` (default 0)
 is subtracted from every ``log10 A_i``: it is how :mod:`rfpt_jax.vs` pushes the ``A_i`` down.
 
+**ζ at the ends of the grid.**  The text lets ``zeta`` move freely (ch. 8's opening: the
+function "gets far from values log10 A_i"), but once it is past the grid ``[0, (m-1) Delta]``
+the weights (7.3) flatten towards uniform and the tuning no longer selects anything.  The traced
+``zeta_ends`` says what happens at the ends: ``0`` (default) free, ``1`` saturate (``zeta`` is
+clipped to the grid and waits there until the sign rule turns it back), ``2`` reflect (``zeta``
+bounces back into the grid and its direction ``zeta'`` turns inwards).  A ζ schedule (below)
+is clipped to the grid under both 1 and 2.
+
 **A ζ schedule instead of the sign rule.**  With ``zeta_schedule = 1`` (traced; default 0, the
 sign rule) the centre follows a piecewise-linear trajectory: ``zeta_knots`` (a list of ``N``
 values) at ``N`` equally spaced times from 0 to ``zeta_t1`` seconds, held at the last knot after
@@ -88,6 +96,26 @@ def scheduled_zeta(t: ArrayLike, params: Mapping[str, ArrayLike]) -> Array:
     return jnp.interp(t, times, knots)
 
 
+ZETA_FREE, ZETA_SATURATE, ZETA_REFLECT = 0.0, 1.0, 2.0  # the values of ``zeta_ends``
+
+
+def bounded_zeta(
+    zeta: ArrayLike, direction: ArrayLike, params: Mapping[str, ArrayLike], m: int
+) -> tuple[Array, Array]:
+    """``(zeta, direction)`` after the ``zeta_ends`` rule on the grid ``[0, (m-1) Delta]``
+    (module docstring): unchanged when free, clipped when saturating, mirrored back into the
+    grid with the direction turned inwards when reflecting."""
+    ends = params.get("zeta_ends", ZETA_FREE)
+    hi = (m - 1) * params["Delta"]
+    clipped = jnp.clip(zeta, 0.0, hi)
+    mirrored = jnp.clip(jnp.where(zeta > hi, 2.0 * hi - zeta, jnp.abs(zeta)), 0.0, hi)
+    outside = (zeta < 0.0) | (zeta > hi)
+    reflect = ends > 1.5
+    bounded = jnp.where(ends < 0.5, zeta, jnp.where(reflect, mirrored, clipped))
+    inwards = jnp.where(zeta > hi, -1.0, 1.0)
+    return bounded, jnp.where(reflect & outside, inwards, direction)
+
+
 def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
     """The fuzzy-tuned version of ``inner`` (any of ``rfpt.g1/g2/g3/vector``) with ``m`` A_i.
 
@@ -137,7 +165,10 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
         zeta_rule = zeta
         if "zeta_knots" in params:  # structural: the group carries a schedule
             on = params.get("zeta_schedule", 0.0) > 0.5
-            zeta = jnp.where(on, scheduled_zeta(state.cycle * dt, params), zeta)
+            sched = scheduled_zeta(state.cycle * dt, params)
+            free = params.get("zeta_ends", ZETA_FREE) < 0.5
+            sched = jnp.where(free, sched, jnp.clip(sched, 0.0, (m - 1) * params["Delta"]))
+            zeta = jnp.where(on, sched, zeta)
         w = weights(zeta, params["varsigma"], params["Delta"], m)
         moved = blend(candidates(state.prev, target, observed, params), w)
         out = jnp.where(state.started, moved, target)
@@ -152,7 +183,9 @@ def tuned(inner: Transform, m: int, dt: float, window: int = 5) -> Transform:
         last_sum = jnp.where(full, block_sum, state.last_sum)
         block_sum = jnp.where(full, 0.0, block_sum)
         count = jnp.where(full, 0, count)
-        zeta_next = zeta_rule + state.direction * params["v_zeta"] * dt
+        zeta_next, direction = bounded_zeta(
+            zeta_rule + state.direction * params["v_zeta"] * dt, direction, params, m
+        )
         new = TunedState(
             prev=out,
             started=jnp.asarray(True),

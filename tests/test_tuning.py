@@ -165,3 +165,40 @@ def test_step_derivative_is_taken_at_the_current_zeta():
     assert dG == pytest.approx(abs(fd), rel=1e-6)
     stale = float(rfpt.local_contraction(lambda x: tr.step(x, target, f(x), p), x0))
     assert abs(stale - abs(fd)) > 0.3  # the initial centre's weights give another A
+
+
+@pytest.mark.parametrize("ends", [0.0, 1.0, 2.0])
+def test_zeta_ends_rule(ends):
+    """``zeta_ends``: free (0) runs past the grid, saturate (1) waits at the end, reflect (2)
+    mirrors back with the direction turned inwards; grid ``[0, 9 * 0.8] = [0, 7.2]``."""
+    p = _p({"Delta": 0.8, "zeta_ends": ends})
+    hi_z, hi_d = tuning.bounded_zeta(jnp.asarray(7.5), jnp.asarray(1.0), p, 10)
+    lo_z, lo_d = tuning.bounded_zeta(jnp.asarray(-0.1), jnp.asarray(-1.0), p, 10)
+    in_z, in_d = tuning.bounded_zeta(jnp.asarray(3.3), jnp.asarray(-1.0), p, 10)
+    want = {0.0: (7.5, 1.0, -0.1, -1.0), 1.0: (7.2, 1.0, 0.0, -1.0), 2.0: (6.9, -1.0, 0.1, 1.0)}
+    np.testing.assert_allclose(
+        [float(v) for v in (hi_z, hi_d, lo_z, lo_d)], want[ends], rtol=0, atol=1e-12
+    )
+    assert (float(in_z), float(in_d)) == (pytest.approx(3.3), -1.0)
+
+
+def test_saturated_zeta_stays_on_the_grid_in_a_loop():
+    """With ``v_zeta dt = 0.2`` per cycle a free centre leaves ``[0, 7.2]`` in 18 cycles; the
+    saturating one never does and keeps the weights peaked (the largest weight > 0.3)."""
+    base = {
+        "B": 1.0, "K": -3.2e4, "logA0": -8.0, "dlogA": 0.4, "Delta": 0.8,
+        "varsigma": 0.4, "zeta0": 4.0, "v_zeta": 200.0,
+    }  # fmt: skip
+    tr = tuning.tuned(rfpt.g2(), 10, 1e-3)
+    for ends, inside in ((0.0, False), (1.0, True)):
+        p = _p(base | {"zeta_ends": ends})
+        state = tr.init((1,))
+        zs = []
+        for n in range(200):  # the error keeps falling: the sign rule keeps the direction
+            obs = jnp.asarray([1.0 / (n + 1)])
+            _, state = tr.update(state, jnp.asarray([0.0]), obs, p)
+            zs.append(float(state.zeta_used))
+        zs = np.array(zs)
+        assert (np.all((zs >= 0.0) & (zs <= 7.2 + 1e-12))) == inside
+        if inside:
+            assert float(jnp.max(state.weights)) > 0.3

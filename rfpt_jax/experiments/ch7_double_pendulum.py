@@ -16,11 +16,18 @@ C3   the same with the fuzzy-like tuning: ``A_i = 10^(-8 + 0.4 i)``, ``i = 0..9`
 
 Choices where the thesis is open (``docs/ch7-double-pendulum.md``):
 
-* nominal path: a third-order (cubic) rest-to-rest spline through the knots
-  :data:`KNOTS_T` / :data:`KNOTS_X` (0 -> 2 -> -1 -> 1.5 -> -2 -> 1 -> 0 m, 5 s per
-  segment); on each segment ``x = a + (b - a)(3 s^2 - 2 s^3)``, ``s = (t - t_k)/T``, so the
-  velocity is zero at every knot (continuous) and the acceleration jumps there;
+* nominal path: the C² cubic spline ("a third order spline function", ch. 7.2) through the
+  waypoints :data:`KNOTS_T` / :data:`KNOTS_X` (0 -> 2 -> -1 -> 1.5 -> -2 -> 1 -> 0 m, 5 s
+  apart), clamped to zero velocity at both ends (a rest-to-rest motion;
+  :func:`rfpt_jax.spline.clamped`): position, velocity and acceleration are continuous, the
+  cart passes the interior waypoints without stopping;
 * ``zeta0 = 4`` (the centre on ``i = 5``, ``A_5 = 1e-6``, the C2 value);
+* ``zeta`` saturates at the ends of the grid ``i Delta in [0, 7.2]`` (``zeta_ends = 1``, see
+  :mod:`rfpt_jax.tuning`): with ``|zeta'| = 200/s`` a free ``zeta`` leaves the grid within
+  tens of milliseconds and the weights go uniform, while Figs. 7.5-7.7 show weights moving
+  across the grid with "approximately stagnating periods" (a centre waiting at an end);
+  the summary reports the share of cycles ``zeta`` sits at each end
+  (``zeta_share_low``/``zeta_share_high``);
 * start: cart at rest at 0, both pendulums hanging at rest (``theta = -pi/2``);
 * metrics over the whole run ``[0, 30 s]``; the "band" is ``|xc_N - xc| <= 1 mm`` (the shares
   for 0.5 and 0.2 mm are reported too).
@@ -38,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfpt_jax import controllers as ctl
-from rfpt_jax import kinematic, plotting, rfpt, tuning
+from rfpt_jax import kinematic, plotting, rfpt, spline, tuning
 from rfpt_jax.experiments.base import Claim, Experiment, Settings, simulate_controller
 from rfpt_jax.plants.double_pendulum_cart import MODEL_PARAMS, TRUE_PARAMS, DoublePendulumCart
 
@@ -64,6 +71,7 @@ PARAMS: dict[str, Any] = {
             "varsigma": 0.4,
             "zeta0": 4.0,
             "v_zeta": 200.0,
+            "zeta_ends": tuning.ZETA_SATURATE,
             # the ζ schedule that `rfpt tune` optimises (off: the sign rule moves ζ)
             "zeta_schedule": 0.0,
             "zeta_knots": [4.0] * 31,
@@ -76,19 +84,13 @@ PARAMS: dict[str, Any] = {
 SETTINGS = Settings(dt_cycle=1e-3, horizon=30.0, window_start=0.0, substeps=2)
 
 
+#: the nominal path: C² cubic spline through the waypoints, zero velocity at both ends
+PATH = spline.clamped(KNOTS_T, KNOTS_X, v0=0.0, v1=0.0)
+
+
 def nominal(t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The cubic rest-to-rest spline through the knots: ``x_N, x_N', x_N''``."""
-    kt, kx = jnp.asarray(KNOTS_T), jnp.asarray(KNOTS_X)
-    k = jnp.clip(jnp.searchsorted(kt, t, side="right") - 1, 0, len(KNOTS_T) - 2)
-    t0, t1, a, b = kt[k], kt[k + 1], kx[k], kx[k + 1]
-    T = t1 - t0
-    s = jnp.clip((t - t0) / T, 0.0, 1.0)
-    d = b - a
-    x = a + d * (3.0 * s**2 - 2.0 * s**3)
-    inside = (t >= kt[0]) & (t <= kt[-1])
-    x_d = jnp.where(inside, d * (6.0 * s - 6.0 * s**2) / T, 0.0)
-    x_dd = jnp.where(inside, d * (6.0 - 12.0 * s) / T**2, 0.0)
-    return x, x_d, x_dd
+    """The nominal cart path ``x_N, x_N', x_N''`` at ``t`` (:data:`PATH`)."""
+    return spline.evaluate(PATH, t)
 
 
 def tracking(meas: ctl.Measurement, params: Mapping[str, Any]) -> kinematic.Tracking:
@@ -129,9 +131,28 @@ CONTROLLERS = {
 LABELS = {"C1": "PID", "C2": "RFPT, A = 1e-6", "C3": "RFPT + fuzzy-like tuning"}
 
 
+#: the ends of the tuned transform's grid ``i Delta``, ``i = 0..N_A-1``
+ZETA_LOW, ZETA_HIGH = 0.0, (N_A - 1) * PARAMS["rfpt"]["G2tuned"]["Delta"]
+
+
+def zeta_end_shares(aux: np.ndarray, sel: np.ndarray) -> dict[str, float | None]:
+    """Shares of the selected cycles with the tuned transform's ``zeta`` (``aux[:, N_A]``) at
+    or beyond the low / high end of the grid (``None`` for a controller without tuning).
+    The default grid (``Delta = 0.8``) is assumed; ``--set rfpt.G2tuned.Delta`` moves it."""
+    if aux.shape[1] != N_A + 1 or not np.any(sel):
+        return {"zeta_share_low": None, "zeta_share_high": None}
+    z = aux[sel, N_A]
+    tol = 1e-9
+    return {
+        "zeta_share_low": float(np.mean(z <= ZETA_LOW + tol)),
+        "zeta_share_high": float(np.mean(z >= ZETA_HIGH - tol)),
+    }
+
+
 def band_share(result, settings: Settings) -> dict[str, float | None]:
     """Share of the saved samples (before any divergence) with ``|xc_N - xc| <= BAND`` (and
-    the :data:`EXTRA_BANDS`)."""
+    the :data:`EXTRA_BANDS`), and the shares of ``zeta`` at the grid's ends
+    (:func:`zeta_end_shares`)."""
     tr = result.trajectory
     t = np.asarray(tr.t)
     sel = t < float(result.metrics.diverged_at)
@@ -140,7 +161,7 @@ def band_share(result, settings: Settings) -> dict[str, float | None]:
     out = {"band_share": float(np.mean(e <= BAND)) if e.size else None}
     for b in EXTRA_BANDS:
         out[f"band_share_{b:g}"] = float(np.mean(e <= b)) if e.size else None
-    return out
+    return out | zeta_end_shares(np.asarray(tr.aux), sel)
 
 
 def _get(m, c, key, bad):
