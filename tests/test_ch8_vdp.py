@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from rfpt_jax.experiments.base import simulate_controller
-from rfpt_jax.experiments.ch8_vdp import EXPERIMENT, N_A, SHORT_S
+from rfpt_jax.experiments.ch8_vdp import (
+    EXPERIMENT,
+    EXPERIMENT_SCALAR,
+    N_A,
+    SHORT_S,
+    make_experiment,
+)
 
 SHORT = dataclasses.replace(EXPERIMENT.settings, horizon=3.0, window_start=1.0)
 
@@ -55,3 +61,16 @@ def test_c2_converges_contractive(runs):
     assert m["stability"] == "converged"
     assert m["max_abs_dG"] < 1.0
     assert m["noncontractive_fraction"] == 0.0
+
+
+def test_form_is_a_named_choice(runs):
+    """Vector form by default (ch. 7.2: "from this point"); the scalar form is the reading
+    ``EXPERIMENT_SCALAR``.  Over 3 s they differ (only where h < 0), both converge."""
+    scalar = simulate_controller(EXPERIMENT_SCALAR, "C2", EXPERIMENT.params, SHORT).metrics
+    vector = runs["C2"].metrics
+    assert scalar["stability"] == vector["stability"] == "converged"
+    assert scalar["rms_e"] != vector["rms_e"]
+    assert scalar["rms_e"] == pytest.approx(vector["rms_e"], rel=0.2)
+    with pytest.raises(ValueError, match="unknown form"):
+        make_experiment("matrix")
+    assert [r.name for r in EXPERIMENT.readings] == ["scalar-form", "zeta-saturates"]

@@ -19,7 +19,7 @@ Choices where the thesis is open (see ``docs/ch8-vdp.md``): ``v_zeta = 1/s``, ``
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, plotting, rfpt, tuning, vs
-from rfpt_jax.experiments.base import Claim, Experiment, Settings, simulate_controller
+from rfpt_jax.experiments.base import Claim, Experiment, Reading, Settings, simulate_controller
 from rfpt_jax.params import as_arrays
 from rfpt_jax.plants.vdp6 import MODEL_PARAMS, NOMINAL_PARAMS, TRUE_PARAMS, VanDerPol6, nominal
 
@@ -46,6 +46,8 @@ G1 = {
     "varsigma": 1.0,
     "zeta0": 1.0,
     "v_zeta": 1.0,
+    # zeta is free (ch. 8's opening: the function "gets far from values log10 A_i")
+    "zeta_ends": tuning.ZETA_FREE,
     "beta": 0.5,
     "eps": 0.01,
     # the ζ schedule that `rfpt tune` optimises (off: the sign rule of ch. 7.1 moves ζ)
@@ -88,17 +90,28 @@ def error_fn(t, x, params):
     return jnp.stack([x_n - x[0], x_d_n - x[1]])
 
 
-def transform(dt: float = SETTINGS.dt_cycle) -> rfpt.Transform:
-    """G1 with the fuzzy-like tuning (3 A_i) and the VS-type stabilization."""
-    return vs.stabilized(tuning.tuned(rfpt.g1(), N_A, dt))
+#: the two forms of the fixed-point map (:func:`make_experiment`)
+FORMS: dict[str, Callable[[], rfpt.Transform]] = {"vector": rfpt.vector, "scalar": rfpt.g1}
 
 
-CONTROLLERS = {
-    "C1": lambda: ctl.inverse_dynamics(PLANT, kinematic.pid, tracking),
-    "C2": lambda: ctl.force_rfpt(PLANT, kinematic.pid, tracking, transform(), key="G1"),
-}
+def transform(dt: float = SETTINGS.dt_cycle, form: str = "vector") -> rfpt.Transform:
+    """G1 in the given ``form`` with the fuzzy-like tuning (3 A_i) and the VS-type
+    stabilization."""
+    return vs.stabilized(tuning.tuned(FORMS[form](), N_A, dt))
+
+
+def controllers(form: str = "vector") -> dict[str, Callable[[], ctl.Controller]]:
+    """C1 (PID) and C2 (G1 in ``form`` + tuning + VS)."""
+    return {
+        "C1": lambda: ctl.inverse_dynamics(PLANT, kinematic.pid, tracking),
+        "C2": lambda: ctl.force_rfpt(
+            PLANT, kinematic.pid, tracking, transform(form=form), key="G1"
+        ),
+    }
+
 
 LABELS = {"C1": "PID (rough model)", "C2": "RFPT G1 + tuning + VS"}
+CONTROLLERS = controllers()  # the default (vector) form
 
 #: an episode must end within this time for the "stopped within a short time" claim
 SHORT_S = 0.5
@@ -145,11 +158,17 @@ def _torques(result, params):
     return q_appr, np.asarray(tr.u)[:, 0], h
 
 
-def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], settings: Settings):
+def _extend(
+    exp: Experiment,
+    out_dir: Path,
+    summary: dict[str, Any],
+    params: Mapping[str, Any],
+    settings: Settings,
+):
     """Figs. 8.1-8.4: phase plots, torques with the chattering episodes, tracking errors, and
     (C2) the weights, ``zeta``, the detector buffer and the shift of ``log10 A_i``."""
 
-    runs = {c: simulate_controller(EXPERIMENT, c, params, settings) for c in CONTROLLERS}
+    runs = {c: simulate_controller(exp, c, params, settings) for c in exp.controllers}
     p = as_arrays(params)
     out = Path(out_dir)
     # Fig. 8.1: phase plots
@@ -229,17 +248,58 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     }
 
 
-EXPERIMENT = Experiment(
-    name="ch8-vdp",
-    description="Phi^6 Van der Pol: PID vs RFPT G1 + fuzzy-like tuning + VS stabilization (ch. 8)",
-    plant=PLANT,
-    params=PARAMS,
-    settings=SETTINGS,
-    controllers=CONTROLLERS,
-    initial_state=initial_state,
-    error_fn=error_fn,
-    error_names=("e", "e_d"),
-    claims=CLAIMS,
-    labels=LABELS,
-    extend=extend,
+def make_experiment(form: str = "vector") -> Experiment:
+    """ch8-vdp with C2's fixed-point map in ``form``: ``"vector"`` (the default) or
+    ``"scalar"``.
+
+    Ch. 7.2 introduces the vector form ``G = (1 + B~) u + B~ K e`` and says it is used "from
+    this point", i.e. in ch. 8 too; ch. 8.1 writes its stabilization for G1 (4.6) "as an
+    example".  In one dimension the two differ only when ``h < 0``, by ``2 B sigma(A|h|) u``
+    (:func:`rfpt_jax.rfpt.vector_rfpt_map`), small next to the ``K`` term.  ``"scalar"`` is the
+    reading :data:`EXPERIMENT_SCALAR`.
+    """
+    if form not in FORMS:
+        raise ValueError(f"unknown form {form!r}: one of {', '.join(FORMS)}")
+    label = {"vector": "vector form", "scalar": "scalar form"}[form]
+
+    def extend(out_dir, summary, params, settings):
+        _extend(exp, out_dir, summary, params, settings)
+
+    exp = Experiment(
+        name="ch8-vdp",
+        description=(
+            "Phi^6 Van der Pol: PID vs RFPT G1 + fuzzy-like tuning + VS stabilization (ch. 8)"
+        ),
+        plant=PLANT,
+        params=PARAMS,
+        settings=SETTINGS,
+        controllers=controllers(form),
+        initial_state=initial_state,
+        error_fn=error_fn,
+        error_names=("e", "e_d"),
+        claims=CLAIMS,
+        labels=LABELS | {"C2": f"{LABELS['C2']} ({label})"},
+        extend=extend,
+        readings=READINGS if form == "vector" else (),
+    )
+    return exp
+
+
+READINGS = (
+    Reading(
+        name="scalar-form",
+        description=(
+            "G1 in the scalar form (4.6) instead of ch. 7.2's vector form ('from this point')"
+        ),
+        experiment="rfpt_jax.experiments.ch8_vdp:EXPERIMENT_SCALAR",
+    ),
+    Reading(
+        name="zeta-saturates",
+        description="zeta held on the grid i Delta in [0, 0.1] (saturating), not free",
+        overrides={"rfpt.G1.zeta_ends": tuning.ZETA_SATURATE},
+    ),
 )
+
+EXPERIMENT = make_experiment()
+#: the reading "scalar form" (:func:`make_experiment`)
+EXPERIMENT_SCALAR = make_experiment("scalar")
