@@ -46,7 +46,13 @@ import numpy as np
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, plotting, rfpt, spline, tuning
-from rfpt_jax.experiments.base import Claim, Experiment, Settings, simulate_controller
+from rfpt_jax.experiments.base import (
+    Claim,
+    Experiment,
+    Reading,
+    Settings,
+    simulate_controller,
+)
 from rfpt_jax.plants.double_pendulum_cart import MODEL_PARAMS, TRUE_PARAMS, DoublePendulumCart
 
 PLANT = DoublePendulumCart()
@@ -250,6 +256,19 @@ def extend(out_dir: Path, summary: dict[str, Any], params: Mapping[str, Any], se
     summary["C3_zeta"] = {"min": float(a[:, N_A].min()), "max": float(a[:, N_A].max())}
 
 
+READINGS = (
+    Reading(
+        name="zeta-free",
+        description="zeta free to leave the grid i Delta in [0, 7.2] (the behaviour before #15)",
+        overrides={"rfpt.G2tuned.zeta_ends": tuning.ZETA_FREE},
+    ),
+    Reading(
+        name="zeta-reflect",
+        description="zeta reflected at the ends of the grid, its direction turned inwards",
+        overrides={"rfpt.G2tuned.zeta_ends": tuning.ZETA_REFLECT},
+    ),
+)
+
 EXPERIMENT = Experiment(
     name="ch7-double-pendulum",
     description="Cart + double pendulum on a spline: PID, RFPT (A fixed), RFPT + tuning (ch. 7)",
@@ -264,4 +283,5 @@ EXPERIMENT = Experiment(
     labels=LABELS,
     extra_metrics=band_share,
     extend=extend,
+    readings=READINGS,
 )
