@@ -264,12 +264,19 @@ def force_rfpt(
     return Controller(init, update, key)
 
 
-def fixed_point_mrac(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Controller:
+def fixed_point_mrac(
+    plant: AbstractPlant, law: Law, tracking: TrackingFn, predicted: bool = False
+) -> Controller:
     """MRAC of Fig. 4.2 without RFPT (C2): ``u_n = u_{n-1} + gamma (u^d_appr - h_n)``.
 
     The same loop as :func:`force_rfpt` with G1 replaced by the plain fixed-point step for
     ``h(u) = u^d_appr`` with gain ``gamma = params["mrac"]["gain"]``, no sigmoid saturation and
     no ``K``.  It contracts where ``|1 - gamma h'| < 1``.
+
+    ``predicted=True`` takes the step on the approximate model's *prediction* of the response
+    to ``u_{n-1}`` instead of the measured one: ``h_n = phi_appr^{-1}(phi_appr(u_{n-1})) =
+    u_{n-1}``, so ``u_n = u_{n-1} + gamma (u^d_appr,n - u_{n-1})``, a first-order filter of
+    C3's control that never sees the plant (a reading of "MRAC with model approximation").
 
     Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
     coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
@@ -285,17 +292,21 @@ def fixed_point_mrac(plant: AbstractPlant, law: Law, tracking: TrackingFn) -> Co
     def update(state, meas, params, dt):
         law_state, u_state = state
         _, r_d, law_state = _desired(law, tracking, law_state, meas, params, dt)
-        u_appr = plant.inverse(meas.t, meas.x, r_d, model_params(plant, params))
-        h = plant.inverse(meas.t, meas.x, meas.r_obs, model_params(plant, params))
+        model = model_params(plant, params)
+        u_appr = plant.inverse(meas.t, meas.x, r_d, model)
+        if predicted:
+            h = u_state.prev
+        else:
+            h = plant.inverse(meas.t, meas.x, meas.r_obs, model)
         gain = params["mrac"]["gain"]
         moved = u_state.prev + gain * (u_appr - h)
         u = jnp.where(u_state.started, moved, u_appr)
 
         def step(v):
+            if predicted:  # the model's prediction: h = v, the plant never enters
+                return v + gain * (u_appr - v)
             r_true = plant.response(meas.t, plant_state(meas), v, params["plant"])
-            return v + gain * (
-                u_appr - plant.inverse(meas.t, meas.x, r_true, model_params(plant, params))
-            )
+            return v + gain * (u_appr - plant.inverse(meas.t, meas.x, r_true, model))
 
         info = ControlInfo(u=u, r_d=r_d, r=r_d, dG=local_contraction(step, u))
         return info, (law_state, RFPTState(u, jnp.asarray(True)))
@@ -309,6 +320,14 @@ class RecalculatedState(NamedTuple):
     transform: Any
     z: Array
     z_d: Array
+    r_d_prev: Array  # the first law's r^d of the last cycle (the response-error reading)
+    e_r_prev: Array  # the response error of the last cycle (its D term)
+
+
+#: where the second law of :func:`recalculated` takes its error from
+SECOND_ON = ("reference", "response")
+#: where G3 sits in :func:`recalculated`: on the second law's input (6.3) or output (6.4)
+G3_ON = ("input", "output")
 
 
 def recalculated(
@@ -318,49 +337,138 @@ def recalculated(
     transform: Transform | None = None,
     key: str = "G3",
     second_law: Law | None = None,
+    second_on: str = "reference",
+    g3_on: str = "input",
 ) -> Controller:
-    """The "recalculated" cascade of ch. 6.1: C1 without ``transform``, C4 with G3 (eq. 6.4).
+    """The "recalculated" cascade of ch. 6.1: C1 without ``transform``, C4 with G3.
 
-    See the module docstring for the exact update.  ``second_law`` defaults to ``law``.
+    See the module docstring for the exact default update (``second_on="reference"``,
+    ``g3_on="input"``).  ``second_law`` defaults to ``law``.  Two readings of ch. 6.1, which
+    describes the second controller only in words and writes G3 both as ``PD(G3(r))`` (6.3) and
+    as ``G3(PD(r), r^d)`` (6.4):
+
+    * ``second_on="response"``: the second law is a PD on the *response error*
+      ``e_r,n = r^d_{n-1} - r_obs,n`` (what was asked last cycle minus what was realized):
+      ``r^d_2 = rho + kP e_r + kD (e_r,n - e_r,n-1) / dt`` with ``params["recalc"]["kP"]``,
+      ``["kD"]`` (instead of a PD on the slave's deviation from the virtual reference);
+    * ``g3_on="output"``: G3 deforms the second law's *output*, as (6.4) writes it:
+      ``r^d_2 = (PD_2(r^d) + K)(1 + B sigma(A (r_obs - r^d))) - K``, the deformation taken
+      afresh from this cycle's ``PD_2`` output (the formula's ``PD(r)``) rather than from G3's
+      previous output; ``g3_on="input"`` (default) deforms the second law's input ``rho`` with
+      the iteration's shift, the placement of (6.3), whose fixed point is ``f(PD_2(rho*)) =
+      r^d``.
 
     Shapes: ``tracking(meas, params)`` returns a :class:`~rfpt_jax.kinematic.Tracking` whose
     coordinates are all of shape ``(nr,)``, or scalars for a SISO loop (they become ``(1,)``);
     the law's desired response is of that shape, ``plant.inverse`` maps it to the control
     ``(nu,)`` (a scalar for one input) and ``plant.response`` gives ``(nr,)`` or a scalar.
     """
+    if second_on not in SECOND_ON:
+        raise ValueError(f"second_on must be one of {SECOND_ON}, got {second_on!r}")
+    if g3_on not in G3_ON:
+        raise ValueError(f"g3_on must be one of {G3_ON}, got {g3_on!r}")
     second = law if second_law is None else second_law
+    g3_input = transform is not None and g3_on == "input"
+    g3_output = transform is not None and g3_on == "output"
 
     def init(params, meas):
         tr = _tracked(tracking, meas, params)
         shape = tr.q.shape
         g_state = transform.init(shape) if transform is not None else None
-        return RecalculatedState(law.init(shape), second.init(shape), g_state, tr.q, tr.q_d)
+        z, none = jnp.zeros(shape), jnp.full(shape, jnp.nan)
+        return RecalculatedState(
+            law.init(shape), second.init(shape), g_state, tr.q, tr.q_d, z, none
+        )
 
     def update(state: RecalculatedState, meas, params, dt: ArrayLike):
         tr, r_d, law_state = _desired(law, tracking, state.law, meas, params, dt)
         g_state = state.transform
         lam = params["kinematic"]["Lambda"]
+        started = meas.started
+        e_r = jnp.where(started, state.r_d_prev - meas.r_obs, 0.0)
+        has_prev = started & ~jnp.isnan(state.e_r_prev)  # a D term needs two errors
+        e_r_d = jnp.where(has_prev, (e_r - jnp.nan_to_num(state.e_r_prev)) / dt, 0.0)
 
         def second_stage(rho):
+            if second_on == "response":
+                rc = params["recalc"]
+                return rho + rc["kP"] * e_r + rc["kD"] * e_r_d, state.second
             virtual = Tracking(q_n=state.z, q_d_n=state.z_d, q_dd_n=rho, q=tr.q, q_d=tr.q_d)
             return second.update(state.second, virtual, lam, dt)
 
-        if transform is None:
-            rho = r_d
-        else:
+        def deform_output(x):  # (6.4) read literally: G3 on the second law's output
+            g = params["rfpt"][key]
+            return transform.step(x, r_d, meas.r_obs, g)
+
+        if g3_input:
             rho, g_state = transform.update(g_state, r_d, meas.r_obs, params["rfpt"][key])
+        else:
+            rho = r_d
         r, second_state = second_stage(rho)
-        u = plant.inverse(meas.t, meas.x, r, model_params(plant, params))
+        if g3_output:
+            r = jnp.where(started, deform_output(r), r)
+        model = model_params(plant, params)
+        u = plant.inverse(meas.t, meas.x, r, model)
         z = state.z + state.z_d * dt + 0.5 * r_d * dt**2
         z_d = state.z_d + r_d * dt
-        new = RecalculatedState(law_state, second_state, g_state, z, z_d)
+        e_keep = jnp.where(started, e_r, jnp.nan)
+        new = RecalculatedState(law_state, second_state, g_state, z, z_d, r_d, e_keep)
         if transform is None:
             return ControlInfo(u=u, r_d=r_d, r=r), new
         g = params["rfpt"][key]
         f = _realized(plant, meas, params)
+        if g3_output:
+            dG = float("nan")  # no iteration: the deformation is taken afresh every cycle
+            return ControlInfo(u=u, r_d=r_d, r=r, dG=dG), new
         dG = local_contraction(
             lambda x: transform.step(x, r_d, f(second_stage(x)[0]), g, state=g_state), rho
         )
         return ControlInfo(u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(rho, g)), new
 
     return Controller(init, update, None if transform is None else key)
+
+
+class ReferenceModelState(NamedTuple):
+    law: Any
+    q: Array  # the reference model's coordinate (integrated inside the controller)
+    q_d: Array
+
+
+def reference_model_mrac(
+    plant: AbstractPlant,
+    law: Law,
+    tracking: TrackingFn,
+    with_model_state: Callable[[Array, Array, Array], Array],
+) -> Controller:
+    """The classic reference-model MRAC of ch. 2.2.3 / Fig. 2.2, with a fixed model (a reading
+    of ch. 6's C2, "MRAC with model approximation").
+
+    The controller integrates a copy of the approximate model inside itself: its coordinate
+    ``(q_m, q_m')`` starts at the plant's measured one.  Each cycle the law computes ``r^d``
+    from the nominal and the *model's* coordinate, the inverse model gives the control that
+    realizes ``r^d`` in the model, ``u = phi_appr^{-1}(r^d)`` at the model's state
+    (``with_model_state(x, q_m, q_m')`` puts the model's coordinate into the state vector), and
+    the plant receives that control.  The model's coordinate advances by ``r^d`` over the cycle
+    (the model realizes exactly what it is asked; exact zero-order-hold double integrator).
+    Nothing of the plant's response is fed back: with an imperfect model the plant drifts
+    away from the reference model.
+
+    Shapes: as :func:`inverse_dynamics`; ``with_model_state`` maps ``(x (nx,), q (nr,),
+    q_d (nr,))`` to a state ``(nx,)``.
+    """
+
+    def init(params, meas):
+        tr = _tracked(tracking, meas, params)
+        return ReferenceModelState(law.init(tr.q.shape), tr.q, tr.q_d)
+
+    def update(state: ReferenceModelState, meas, params, dt):
+        tr = _tracked(tracking, meas, params)
+        ref = tr._replace(q=state.q, q_d=state.q_d)
+        r_d, law_state = law.update(state.law, ref, params["kinematic"]["Lambda"], dt)
+        x_m = with_model_state(meas.x, state.q, state.q_d)
+        u = plant.inverse(meas.t, x_m, r_d, model_params(plant, params))
+        q = state.q + state.q_d * dt + 0.5 * r_d * dt**2
+        q_d = state.q_d + r_d * dt
+        return ControlInfo(u=u, r_d=r_d, r=r_d), ReferenceModelState(law_state, q, q_d)
+
+    return Controller(init, update)

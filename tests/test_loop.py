@@ -82,7 +82,7 @@ def _np_reference(name, n_cycles, p=EXP.params):
     def inverse(t, x, r):  # the approximate model of ch. 6.2
         y1, y2 = x[2], x[3]
         free = -mo["delta"] * y2 + mo["alpha"] * y1 - mo["beta"] * y1**3
-        return r - (free + mo["a"] * math.cos(mo["omega"] * t))
+        return r - (free + drive(t))  # the excitation is known: the plant's a, omega
 
     def rfpt_step(prev, target, observed, g):  # eqs. (4.6), (4.8) as printed
         return (prev + g["K"]) * (1.0 + g["B"] * math.tanh(g["A"] * (observed - target))) - g["K"]

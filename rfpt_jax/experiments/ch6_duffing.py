@@ -23,11 +23,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
-from rfpt_jax.experiments.base import Claim, Experiment, Settings, claim_metric
+from rfpt_jax.experiments.base import Claim, Experiment, Reading, Settings, claim_metric
 from rfpt_jax.plants.duffing import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, Duffing
 
 PLANT = Duffing()
@@ -42,6 +43,10 @@ PARAMS: dict[str, Any] = {
         "G3": {"A": 1e-2, "B": 1.0, "K": -100.0},
     },
     "mrac": {"gain": 1.0},
+    # the second law of the "response error" reading of C1/C4 (controllers.recalculated):
+    # kP = 1 puts a closed-loop pole at -1 with the one-cycle delay, any kD >= 1e-4 s
+    # diverged (10 s runs), so the reading is a P law with kP = 0.5
+    "recalc": {"kP": 0.5, "kD": 0.0},
     "initial_state": dict(INITIAL_STATE),
 }
 
@@ -67,14 +72,39 @@ def error_fn(t, x, params):
     return jnp.stack([x[0] - x[2], x[1] - x[3]])
 
 
-CONTROLLERS = {
-    "C1": lambda: ctl.recalculated(PLANT, kinematic.pd, tracking),
-    "C2": lambda: ctl.fixed_point_mrac(PLANT, kinematic.pd, tracking),
-    "C3": lambda: ctl.inverse_dynamics(PLANT, kinematic.pd, tracking),
-    "C4": lambda: ctl.recalculated(PLANT, kinematic.pd, tracking, rfpt.g3(), key="G3"),
-    "C5": lambda: ctl.force_rfpt(PLANT, kinematic.pd, tracking, rfpt.g1(), key="G1"),
-    "C6": lambda: ctl.response_rfpt(PLANT, kinematic.pd, tracking, rfpt.g2(), key="G2"),
-}
+def with_model_state(x: jax.Array, q: jax.Array, q_d: jax.Array) -> jax.Array:
+    """The state with the slave's coordinate ``(y1, y2)`` replaced by a reference model's."""
+    return x.at[2].set(q[0]).at[3].set(q_d[0])
+
+
+#: the forms of C2 (:func:`make_experiment`)
+C2_FORMS = ("measured", "predicted", "reference-model")
+
+
+def controllers(
+    c2: str = "measured", second_on: str = "reference", g3_on: str = "input"
+) -> dict[str, Any]:
+    """C1-C6; ``c2``, ``second_on`` and ``g3_on`` pick the readings of C2 and of C1/C4
+    (:func:`make_experiment`)."""
+
+    def c2_controller():
+        if c2 == "reference-model":
+            return ctl.reference_model_mrac(PLANT, kinematic.pd, tracking, with_model_state)
+        return ctl.fixed_point_mrac(PLANT, kinematic.pd, tracking, predicted=c2 == "predicted")
+
+    return {
+        "C1": lambda: ctl.recalculated(PLANT, kinematic.pd, tracking, second_on=second_on),
+        "C2": c2_controller,
+        "C3": lambda: ctl.inverse_dynamics(PLANT, kinematic.pd, tracking),
+        "C4": lambda: ctl.recalculated(
+            PLANT, kinematic.pd, tracking, rfpt.g3(), "G3", second_on=second_on, g3_on=g3_on
+        ),
+        "C5": lambda: ctl.force_rfpt(PLANT, kinematic.pd, tracking, rfpt.g1(), key="G1"),
+        "C6": lambda: ctl.response_rfpt(PLANT, kinematic.pd, tracking, rfpt.g2(), key="G2"),
+    }
+
+
+CONTROLLERS = controllers()
 
 LABELS = {
     "C1": "double PD (recalculated, no RFPT)",
@@ -118,16 +148,88 @@ CLAIMS = (
     ),
 )
 
-EXPERIMENT = Experiment(
-    name="ch6-duffing",
-    description="Two Duffing systems synchronized by PD, MRAC and the three RFPT types (ch. 6)",
-    plant=PLANT,
-    params=PARAMS,
-    settings=SETTINGS,
-    controllers=CONTROLLERS,
-    initial_state=initial_state,
-    error_fn=error_fn,
-    error_names=("e1", "e2"),
-    claims=CLAIMS,
-    labels=LABELS,
+
+def make_experiment(
+    c2: str = "measured", second_on: str = "reference", g3_on: str = "input"
+) -> Experiment:
+    """ch6-duffing under a reading of its open controller structures (defaults: today's).
+
+    * ``c2``: ``"measured"`` the plain fixed-point step on the measured response (default);
+      ``"predicted"`` the step on the approximate model's prediction; ``"reference-model"``
+      the classic reference-model MRAC of ch. 2.2.3 / Fig. 2.2
+      (:func:`rfpt_jax.controllers.fixed_point_mrac`,
+      :func:`rfpt_jax.controllers.reference_model_mrac`);
+    * ``second_on``: the second law of C1/C4 on the virtual reference (default) or on the
+      response error; ``g3_on``: G3 on the second law's input (6.3, default) or output (6.4)
+      (:func:`rfpt_jax.controllers.recalculated`).
+    """
+    if c2 not in C2_FORMS:
+        raise ValueError(f"unknown C2 form {c2!r}: one of {', '.join(C2_FORMS)}")
+    default = (c2, second_on, g3_on) == ("measured", "reference", "input")
+    return Experiment(
+        name="ch6-duffing",
+        description="Two Duffing systems synchronized by PD, MRAC and the three RFPT types (ch. 6)",
+        plant=PLANT,
+        params=PARAMS,
+        settings=SETTINGS,
+        controllers=controllers(c2, second_on, g3_on),
+        initial_state=initial_state,
+        error_fn=error_fn,
+        error_names=("e1", "e2"),
+        claims=CLAIMS,
+        labels=LABELS,
+        readings=READINGS if default else (),
+    )
+
+
+_REF = "rfpt_jax.experiments.ch6_duffing:"
+# claim indices: 0 C3/C6, 1 C5/C6, 2 C4/C6, 3 C2/C3, 4 C1/C3
+READINGS = (
+    Reading(
+        name="c2-reference-model-mrac",
+        description="C2 as the classic reference-model MRAC of ch. 2.2.3 / Fig. 2.2: the PD "
+        "drives a model integrated inside the controller, the plant gets that model's control",
+        experiment=_REF + "EXPERIMENT_C2_REFERENCE_MODEL",
+        claims=(3,),
+    ),
+    Reading(
+        name="c2-predicted-response",
+        description="C2's fixed-point step on the approximate model's prediction of the "
+        "response instead of the measured one",
+        experiment=_REF + "EXPERIMENT_C2_PREDICTED",
+        claims=(3,),
+    ),
+    *(
+        Reading(
+            name=f"c2-gamma-{g:g}",
+            description=f"C2's fixed-point gain gamma = {g:g} instead of 1",
+            overrides={"mrac.gain": g},
+            claims=(3,),
+        )
+        for g in (0.5, 1.5, 2.0)
+    ),
+    *(
+        Reading(
+            name=f"recalculated-response-error-kP-{kp:g}",
+            description="C1/C4's second law on the response error r^d_(n-1) - r_obs,n "
+            f"(kP = {kp:g}, kD = 0) instead of on the virtual reference",
+            overrides={"recalc.kP": kp},
+            experiment=_REF + "EXPERIMENT_RESPONSE_ERROR",
+            claims=(2, 4),
+        )
+        for kp in (0.5, 0.2, 1.0)
+    ),
+    Reading(
+        name="g3-on-second-pd-output",
+        description="G3 on the second PD's output, G3(PD(r), r^d) as (6.4) writes it, instead "
+        "of on its input (the placement of (6.3))",
+        experiment=_REF + "EXPERIMENT_G3_ON_OUTPUT",
+        claims=(2,),
+    ),
 )
+
+EXPERIMENT = make_experiment()
+EXPERIMENT_C2_REFERENCE_MODEL = make_experiment(c2="reference-model")
+EXPERIMENT_C2_PREDICTED = make_experiment(c2="predicted")
+EXPERIMENT_RESPONSE_ERROR = make_experiment(second_on="response")
+EXPERIMENT_G3_ON_OUTPUT = make_experiment(g3_on="output")
