@@ -161,7 +161,7 @@ def numpy_c6(
         )
 
     def model_free(t, x):
-        return -dm * x[3] + am * x[2] - bm * (x[2] * x[2] * x[2]) + m["a"] * np.cos(m["omega"] * t)
+        return -dm * x[3] + am * x[2] - bm * (x[2] * x[2] * x[2]) + p["a"] * np.cos(p["omega"] * t)
 
     def vf(t, y, u, out):  # out <- f(t, y, u), shape (4, n)
         out[0] = y[1]
@@ -325,7 +325,7 @@ def scipy_loop(params: dict[str, Any], n_cycles: int, dt: float) -> float:
         else:
             r = r_prev + g["B"] * np.tanh(g["A"] * (r_obs - r_d)) * (r_prev + g["K"])
         u = r - (-m["delta"] * x[3] + m["alpha"] * x[2] - m["beta"] * x[2] ** 3)
-        u -= m["a"] * np.cos(m["omega"] * t)
+        u -= p["a"] * np.cos(p["omega"] * t)
         sol = solve_ivp(f, (t, t + dt), x, args=(u,), max_step=dt / 2, rtol=1e-8, atol=1e-10)
         x = sol.y[:, -1]
         r_obs = f(t + dt, x, u)[3]
@@ -399,7 +399,7 @@ def fused_c6(
             r = jnp.where(n > 0, r_prev + B * jnp.tanh(A * (r_obs - r_d)) * (r_prev + K), r_d)
             u = r - (
                 -m["delta"] * x[3] + m["alpha"] * x[2] - m["beta"] * (x[2] * x[2] * x[2])
-                + m["a"] * jnp.cos(m["omega"] * t)
+                + p["a"] * jnp.cos(p["omega"] * t)
             )  # fmt: skip
             x_new, r_obs_new = tsit5(t, x, u)
             e = x[0] - x[2]
