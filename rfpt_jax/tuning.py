@@ -27,7 +27,8 @@ the weights (7.3) flatten towards uniform and the tuning no longer selects anyth
 ``zeta_ends`` says what happens at the ends: ``0`` (default) free, ``1`` saturate (``zeta`` is
 clipped to the grid and waits there until the sign rule turns it back), ``2`` reflect (``zeta``
 bounces back into the grid and its direction ``zeta'`` turns inwards).  A ζ schedule (below)
-is clipped to the grid under both 1 and 2.
+is clipped to the grid under both 1 and 2.  (A traced value cannot be checked at the edge:
+below 0.5 reads as free, below 1.5 as saturate, anything else as reflect.)
 
 **A ζ schedule instead of the sign rule.**  With ``zeta_schedule = 1`` (traced; default 0, the
 sign rule) the centre follows a piecewise-linear trajectory: ``zeta_knots`` (a list of ``N``
