@@ -16,6 +16,7 @@ excitation ``a cos(omega t)``: ``a`` and ``omega`` are the plant's :attr:`known_
 the controllers hand to :meth:`Duffing.inverse` from the *plant's* parameters (the excitation
 is a known input, not a model parameter that could be wrong), so ``MODEL_PARAMS`` holds only
 ``alpha, beta, delta`` and ``--set plant.omega=...`` moves the plant and the model together.
+The disturbances ``d1, d2`` are *not* known to the controller (the model has none).
 """
 
 from __future__ import annotations
