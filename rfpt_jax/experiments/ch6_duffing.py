@@ -44,8 +44,10 @@ PARAMS: dict[str, Any] = {
     },
     "mrac": {"gain": 1.0},
     # the second law of the "response error" reading of C1/C4 (controllers.recalculated):
-    # kP = 1 puts a closed-loop pole at -1 with the one-cycle delay, any kD >= 1e-4 s
-    # diverged (10 s runs), so the reading is a P law with kP = 0.5
+    # with the one-cycle delay the response error obeys e_(n+1) ~ -kP e_n - k (e_n - e_(n-1))
+    # (k = kD/dt), poles z^2 + (kP + k) z - k = 0: kP = 1 puts one at -1; (kP, kD) = (0.5,
+    # 1 ms) and (1, 0.1 ms) diverged (10 s runs), as those poles predict; the reading is a P
+    # law (kD = 0) with kP = 0.5
     "recalc": {"kP": 0.5, "kD": 0.0},
     "initial_state": dict(INITIAL_STATE),
 }
