@@ -295,9 +295,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     sweep.check_chunk(args.chunk, len(devices))
     check_target(args.out, "sweep", force=args.force, protect=(args.config,))
     n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
+    who = ", ".join(cfg.controllers or (cfg.controller,))
+    refined = "" if cfg.refine is None else f", refined {cfg.refine.levels} levels"
     print(
-        f"{cfg.experiment} {cfg.controller}: {cfg.size} points "
-        f"({' x '.join(f'{a.name}[{len(a.values)}]' for a in cfg.axes)}), {n_cycles} cycles each",
+        f"{cfg.experiment} {who}: {cfg.size * len(cfg.controllers or (1,))} points "
+        f"({' x '.join(f'{a.name}[{len(a.values)}]' for a in cfg.axes)}{refined}), "
+        f"{n_cycles} cycles each",
         flush=True,
     )
     client = cluster = None

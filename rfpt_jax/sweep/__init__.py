@@ -3,11 +3,19 @@
 * :mod:`.config`: the sweep config (experiment by reference, controller, grid, tolerance);
 * :mod:`.run`: blocks, the vmapped batch, the verified zarr store, :func:`run_sweep`;
 * :mod:`.scaleout`: the same blocks as tasks on a Dask cluster, :func:`run_sweep_dask`;
-* :mod:`.report`: heatmaps and ``index.html``.
+* :mod:`.report`: heatmaps and ``index.html``;
+* the stability atlas (issue #16): :mod:`.atlas` (several controllers and refinement levels as
+  parts of one sweep), :mod:`.refine` (which points each level computes), :mod:`.mismatch`
+  (model error as an axis), :mod:`.theory` (the contraction band of ch. 4.2).
 
 The stability classes every point gets are :mod:`rfpt_jax.stability` (runs use them too).
 """
 
+from rfpt_jax.sweep.atlas import AtlasPlan as AtlasPlan
+from rfpt_jax.sweep.atlas import class_counts as class_counts
+from rfpt_jax.sweep.atlas import read_attrs as read_attrs
+from rfpt_jax.sweep.atlas import run_sweep as run_sweep
+from rfpt_jax.sweep.atlas import run_sweep_dask as run_sweep_dask
 from rfpt_jax.sweep.config import MAX_POINTS as MAX_POINTS
 from rfpt_jax.sweep.config import Axis as Axis
 from rfpt_jax.sweep.config import SweepConfig as SweepConfig
@@ -21,13 +29,9 @@ from rfpt_jax.sweep.run import block_record as block_record
 from rfpt_jax.sweep.run import block_shape as block_shape
 from rfpt_jax.sweep.run import blocks as blocks
 from rfpt_jax.sweep.run import check_chunk as check_chunk
-from rfpt_jax.sweep.run import class_counts as class_counts
 from rfpt_jax.sweep.run import compute_block as compute_block
 from rfpt_jax.sweep.run import metrics_to_arrays as metrics_to_arrays
 from rfpt_jax.sweep.run import prepare as prepare
-from rfpt_jax.sweep.run import read_attrs as read_attrs
 from rfpt_jax.sweep.run import read_block as read_block
-from rfpt_jax.sweep.run import run_sweep as run_sweep
 from rfpt_jax.sweep.run import sweep_directory as sweep_directory
 from rfpt_jax.sweep.run import use_all_cpu_cores as use_all_cpu_cores
-from rfpt_jax.sweep.scaleout import run_sweep_dask as run_sweep_dask

@@ -16,6 +16,17 @@ A sweep config (TOML, see ``sweeps/``)::
 ``rfpt.A``/``rfpt.B``/``rfpt.K`` name the swept controller's own transform (``rfpt.G2.A`` for
 C6); full paths work too.
 
+The stability atlas (issue #16, ``docs/atlas.md``) adds:
+
+* ``{ logspace = [1, 4, 17], negate = true }``: a negative log axis (``-10 ... -1e4``);
+* ``controllers = ["C3", "C6"]`` instead of ``controller``: a ``controller`` dimension (last);
+  an ``rfpt.*`` axis leaves a controller without a transform unchanged;
+* the axis ``mismatch`` (:mod:`rfpt_jax.sweep.mismatch`): model error, 0 = true model;
+* ``theory = true``: the linearized contraction estimate of ch. 4.2 per point
+  (:mod:`rfpt_jax.sweep.theory`);
+* ``[refine] levels = L`` (and ``threshold``): adaptive refinement of the first two axes
+  (:mod:`rfpt_jax.sweep.refine`); the result has ``(n - 1) 2^L + 1`` points on each.
+
 ``experiment`` is a name, ``package.module:ATTR`` or ``path/to/file.py:ATTR`` relative to the
 config file (:func:`rfpt_jax.config.run_section`).
 """
@@ -27,7 +38,7 @@ import json
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +54,7 @@ from rfpt_jax.config import (
     short_path,
 )
 from rfpt_jax.experiments.base import Experiment
+from rfpt_jax.sweep.mismatch import model_pairs
 
 #: the largest grid a config may ask for
 MAX_POINTS = 10**9
@@ -55,7 +67,17 @@ KEYS = {
     "dt_cycle",
     "substeps",
     "grid",
+    "controllers",
+    "theory",
+    "refine",
 }
+#: the parameter path of the model-error axis (:mod:`rfpt_jax.sweep.mismatch`)
+MISMATCH = "mismatch"
+#: the dimension of a sweep over several controllers
+CONTROLLER_DIM = "controller"
+#: default ``[refine] threshold``: split a cell whose corners' log10 RMS spread exceeds it
+REFINE_THRESHOLD = 1.0
+REFINE_KEYS = {"levels", "threshold"}
 
 
 class SweepConfigError(ConfigError):
@@ -64,9 +86,27 @@ class SweepConfigError(ConfigError):
 
 @dataclass(frozen=True)
 class Axis:
+    """A grid axis.  ``path``: the full parameter path it sets for the config's controller
+    (``None``: an ``rfpt.*`` axis of a controller without a transform, which it leaves
+    unchanged; ``"mismatch"``: the model-error axis).  ``kind``/``spec``: how the config wrote
+    it (``"linspace"``/``"logspace"`` with ``(start, stop, n)``, or ``"values"``), kept so that
+    refinement knows the base grid."""
+
     name: str  # as written in the config: the result's dimension name
-    path: str  # the full parameter path it sets
+    path: str | None
     values: np.ndarray
+    kind: str = "values"
+    spec: tuple[float, float, int] | None = None
+    negate: bool = False
+
+
+@dataclass(frozen=True)
+class Refine:
+    """``[refine]``: ``levels`` of splitting over the first two axes, ``threshold`` the
+    spread of ``log10`` RMS (decades) among a cell's corners that splits it."""
+
+    levels: int
+    threshold: float = REFINE_THRESHOLD
 
 
 @dataclass(frozen=True)
@@ -86,10 +126,37 @@ class SweepConfig:
     source: Mapping[str, Any] = field(default_factory=dict)
     exp: Experiment | None = field(default=None, compare=False, repr=False)
     reference: str | None = None
+    #: ``controllers = [...]`` of the config (a ``controller`` dimension), else ``None``
+    controllers: tuple[str, ...] | None = None
+    theory: bool = False
+    refine: Refine | None = None
+    #: ``(model parameter, plant parameter)`` pairs a ``mismatch`` axis moves
+    mismatch_pairs: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def composite(self) -> bool:
+        """Run as parts (one per controller and refinement level, :mod:`.atlas`)."""
+        return self.controllers is not None or self.refine is not None
 
     @property
     def shape(self) -> tuple[int, ...]:
+        """The grid's shape (the finest grid of a refined sweep), without ``controller``."""
         return tuple(len(a.values) for a in self.axes)
+
+    @property
+    def result_shape(self) -> tuple[int, ...]:
+        """The result's shape: the grid's, then ``controller`` where several are swept."""
+        extra = () if self.controllers is None else (len(self.controllers),)
+        return self.shape + extra
+
+    def for_controller(self, controller: str) -> SweepConfig:
+        """The same grid for one controller alone (no ``controller`` dimension): ``rfpt.*``
+        axes are resolved for it (``path = None`` where it has no transform)."""
+        axes = tuple(
+            replace(a, path=_path(self.exp, controller, a.name, f"grid.{a.name!r}"))
+            for a in self.axes
+        )
+        return replace(self, controller=controller, controllers=None, axes=axes)
 
     @property
     def size(self) -> int:
@@ -104,12 +171,44 @@ class SweepConfig:
 # ------------------------------------------------------------------------------ config
 
 
+def _axis(name: str, path: str | None, spec: Any, refine_levels: int | None) -> Axis:
+    """The axis ``name = spec``; ``refine_levels``: this axis is refined (its values are the
+    finest grid's)."""
+    key = f"grid.{name!r}"
+    if not isinstance(spec, Mapping):
+        raise SweepConfigError(f"{key}: expected a table such as {{ logspace = [-4, 0, 17] }}")
+    negate = spec.get("negate", False)
+    if not isinstance(negate, bool):
+        raise SweepConfigError(f"{key}.negate: expected true or false, got {negate!r}")
+    body = {k: v for k, v in spec.items() if k != "negate"}
+    values = _axis_values(name, body)
+    ((kind, arg),) = body.items()
+    if "negate" in spec and kind != "logspace":
+        raise SweepConfigError(f"{key}: negate applies to a logspace axis only, not {kind}")
+    triple = None
+    if kind in ("linspace", "logspace"):
+        triple = (float(arg[0]), float(arg[1]), int(arg[2]))
+    if refine_levels is not None:
+        if triple is None:
+            raise SweepConfigError(
+                f"{key}: a refined axis (the first two of [grid]) must be linspace or logspace,"
+                " not values"
+            )
+        if triple[2] < 2:
+            raise SweepConfigError(f"{key}: a refined axis needs at least 2 points")
+        n_fine = (triple[2] - 1) * 2**refine_levels + 1
+        values = _axis_values(name, {kind: [arg[0], arg[1], n_fine]})
+    if negate:
+        values = -values
+    return Axis(name, path, values, kind, triple, negate)
+
+
 def _axis_values(name: str, spec: Any) -> np.ndarray:
     key = f"grid.{name!r}"
     if not isinstance(spec, Mapping) or len(spec) != 1:
         raise SweepConfigError(
             f"{key}: expected exactly one of {{values = [...]}}, {{linspace = [start, stop, n]}}"
-            ", {logspace = [start_exp, stop_exp, n]}"
+            ", {logspace = [start_exp, stop_exp, n]} (and negate = true for a logspace)"
         )
     ((kind, arg),) = spec.items()
     if kind == "values":
@@ -148,8 +247,33 @@ def parse_config(
     """
     only_keys(source, KEYS, SweepConfigError)
     src = dict(source) if reference is None else {**source, "experiment": reference}
+    controllers = None
+    if "controllers" in source:
+        if "controller" in source:
+            raise SweepConfigError("controller and controllers exclude each other; give one")
+        listed = source["controllers"]
+        if (
+            not isinstance(listed, list)
+            or not listed
+            or not all(isinstance(c, str) for c in listed)
+        ):
+            raise SweepConfigError("controllers: expected a non-empty list of controller names")
+        if len(set(listed)) != len(listed):
+            raise SweepConfigError(f"controllers: {listed!r} names a controller twice")
+        controllers = tuple(listed)
+        src["controller"] = controllers[0]
     run = run_section(src, relative_to, SweepConfigError)
     exp = run.experiment
+    for c in controllers or ():
+        if c not in exp.controllers:
+            raise SweepConfigError(
+                f"controllers: unknown controller {c!r} for {exp.name}; "
+                f"known: {', '.join(exp.controllers)}"
+            )
+    theory = source.get("theory", False)
+    if not isinstance(theory, bool):
+        raise SweepConfigError(f"theory: expected true or false, got {theory!r}")
+    refine = _refine(source.get("refine"))
     tolerance = number(
         source.get("tolerance", DEFAULTS["sweep.tolerance"]), "tolerance", SweepConfigError
     )
@@ -158,15 +282,28 @@ def parse_config(
     grid = source.get("grid")
     if not isinstance(grid, Mapping) or not grid:
         raise SweepConfigError("grid: expected a [grid] table with at least one axis")
+    if refine is not None and len(grid) < 2:
+        raise SweepConfigError("refine: needs at least two [grid] axes (it refines the first two)")
     axes: list[Axis] = []
-    for axis_name, spec in grid.items():
+    pairs: tuple[tuple[str, str], ...] = ()
+    for k, (axis_name, spec) in enumerate(grid.items()):
         where = f"grid.{axis_name!r}"
-        path = short_path(
-            exp, run.controller, axis_name, where, SweepConfigError, leaf=True, require_key=True
-        )
-        if any(a.path == path for a in axes):
+        if axis_name == CONTROLLER_DIM:
+            raise SweepConfigError(f"{where}: sweep controllers with controllers = [...]")
+        if axis_name == MISMATCH:
+            pairs = model_pairs(exp)
+            if not pairs:
+                raise SweepConfigError(
+                    f"{where}: experiment {exp.name} has no approximate-model parameter with a "
+                    "true counterpart to mismatch"
+                )
+        for c in controllers or ():  # every controller must resolve it
+            _path(exp, c, axis_name, where)
+        path = _path(exp, run.controller, axis_name, where, require_key=controllers is None)
+        if path is not None and any(a.path == path for a in axes):
             raise SweepConfigError(f"{where}: sets {path} a second time")
-        axes.append(Axis(axis_name, path, _axis_values(axis_name, spec)))
+        levels = refine.levels if refine is not None and k < 2 else None
+        axes.append(_axis(axis_name, path, spec, levels))
     cfg = SweepConfig(
         experiment=exp.name,
         controller=run.controller,
@@ -179,10 +316,51 @@ def parse_config(
         source=dict(source),
         exp=exp,
         reference=run.reference if reference is None else reference,
+        controllers=controllers,
+        theory=theory,
+        refine=refine,
+        mismatch_pairs=pairs,
     )
     if cfg.size > MAX_POINTS:
         raise SweepConfigError(f"grid: {cfg.size} points exceed the limit of {MAX_POINTS}")
     return cfg
+
+
+def _path(
+    exp: Experiment, controller: str, name: str, where: str, *, require_key: bool = False
+) -> str | None:
+    """The full parameter path of axis ``name`` for ``controller``: ``mismatch`` itself, ``None``
+    for an ``rfpt.*`` axis of a controller without a transform (unless ``require_key``)."""
+    if name == MISMATCH:
+        return MISMATCH
+    parts = name.split(".")
+    if parts[0] == "rfpt" and len(parts) == 2 and exp.rfpt_key(controller) is None:
+        if require_key:
+            raise SweepConfigError(f"{where}: controller {controller} has no RFPT transform to set")
+        return None
+    return short_path(
+        exp, controller, name, where, SweepConfigError, leaf=True, require_key=require_key
+    )
+
+
+def _refine(section: Any) -> Refine | None:
+    if section is None:
+        return None
+    if not isinstance(section, Mapping):
+        raise SweepConfigError("refine: expected a [refine] table with levels = L")
+    extra = sorted(set(section) - REFINE_KEYS)
+    if extra:
+        raise SweepConfigError(f"refine.{extra[0]}: unknown key; known: levels, threshold")
+    levels = section.get("levels")
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 0:
+        raise SweepConfigError(f"refine.levels: expected an integer >= 0, got {levels!r}")
+    if levels > 12:
+        raise SweepConfigError(f"refine.levels: {levels} levels is more than 12")
+    threshold = number(section.get("threshold", REFINE_THRESHOLD), "refine.threshold",
+                       SweepConfigError)  # fmt: skip
+    if threshold <= 0:
+        raise SweepConfigError(f"refine.threshold: must be positive, got {threshold}")
+    return Refine(levels, threshold)
 
 
 def load_config(path: str | os.PathLike) -> SweepConfig:

@@ -48,7 +48,9 @@ from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, w
 from rfpt_jax.params import as_arrays, replace_leaf
 from rfpt_jax.resources import available_memory
 from rfpt_jax.stability import classify
-from rfpt_jax.sweep.config import SweepConfig, SweepConfigError, load_config
+from rfpt_jax.sweep.config import MISMATCH, SweepConfig, SweepConfigError, load_config
+from rfpt_jax.sweep.mismatch import apply_mismatch
+from rfpt_jax.sweep.theory import linearized
 
 #: metric variables of a sweep result (float unless listed in ``BOOL_VARS``)
 FLOAT_VARS = (
@@ -60,6 +62,9 @@ FLOAT_VARS = (
     "max_abs_u",
 )
 BOOL_VARS = ("diverged", "solver_failed", "contractive")
+#: the linearized contraction estimate of ch. 4.2 (``theory = true``, :mod:`.theory`)
+THEORY_FLOAT_VARS = ("theory_max_abs_dG",)
+THEORY_BOOL_VARS = ("theory_contractive",)
 MAX_POINTS = 10**9
 #: generous per-point working set of a metrics-only batch member (state, solver stages, carry)
 BYTES_PER_POINT = 64 * 1024
@@ -139,33 +144,54 @@ def batch_function(
     of the ch. 6 G2 sweep change; so the sweep's default stays the vector layout.
 
     The dict holds the experiment's ``final_metrics`` of each point's final state (e.g. the
-    stopping distance of ch. 12), empty when it has none.  Compiled once per batch shape;
+    stopping distance of ch. 12), empty when it has none, and with ``cfg.theory`` the
+    linearized estimate's ``theory_max_abs_dG`` (a second run of the same loop whose ``dG`` is
+    the estimate, :func:`rfpt_jax.sweep.theory.linearized`).  Compiled once per batch shape;
     with several devices the batch axis is sharded.
+
+    An axis with ``path = None`` (``rfpt.*`` of a controller without a transform) is not
+    applied; ``mismatch`` is applied after every other axis (:mod:`rfpt_jax.sweep.mismatch`).
     """
 
     exp = cfg.exp
     controller = exp.controllers[cfg.controller]()
+    theory = linearized(exp, cfg.controller, controller) if cfg.theory else None
     base = as_arrays(exp.params)
     paths = [a.path for a in cfg.axes]
     n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
 
-    def one(values):
-        p = base
-        for path, v in zip(paths, values, strict=True):
-            p = replace_leaf(p, path, v)
-        res = run_loop(
+    def loop(ctl, p, metrics):
+        return run_loop(
             exp,
-            controller,
+            ctl,
             p,
             dt_cycle=cfg.dt_cycle,
             n_cycles=n_cycles,
             substeps=cfg.substeps,
             window=cfg.window,
-            metrics=SWEEP_METRICS,
+            metrics=metrics,
             split_state=split_state,
         )
-        finals = {} if exp.final_metrics is None else exp.final_metrics(res.final_state, p)
-        return res.metrics, dict(finals)
+
+    def one(values):
+        p = base
+        mismatch = None
+        for path, v in zip(paths, values, strict=True):
+            if path == MISMATCH:
+                mismatch = v
+            elif path is not None:
+                p = replace_leaf(p, path, v)
+        if mismatch is not None:
+            p = apply_mismatch(p, cfg.mismatch_pairs, mismatch)
+        res = loop(controller, p, SWEEP_METRICS)
+        finals = {} if exp.final_metrics is None else dict(exp.final_metrics(res.final_state, p))
+        if cfg.theory:
+            finals["theory_max_abs_dG"] = (
+                jnp.asarray(jnp.nan)
+                if theory is None
+                else loop(theory, p, {"max_abs_dG"}).metrics.max_abs_dG
+            )
+        return res.metrics, finals
 
     batched = jax.vmap(one)
     if devices is not None and len(devices) > 1:
@@ -201,6 +227,8 @@ def metrics_to_arrays(
     out["max_abs_u"] = np.where(has, np.asarray(m.max_abs_u), np.nan)
     for name, v in (finals or {}).items():
         out[name] = np.asarray(v, dtype=float)
+    if "theory_max_abs_dG" in out:
+        out["theory_contractive"] = np.nan_to_num(out["theory_max_abs_dG"], nan=np.inf) < 1.0
     out["stability"] = classify(
         out[f"rms_{error_names[0]}"],
         out["diverged"],
@@ -212,10 +240,19 @@ def metrics_to_arrays(
     return out
 
 
-def block_columns(cfg: SweepConfig, sl: tuple[slice, ...], size: int) -> list[np.ndarray]:
-    """Flat per-axis values of a block's points in C order, padded to ``size`` points."""
-    mesh = np.meshgrid(*[a.values[s] for a, s in zip(cfg.axes, sl, strict=True)], indexing="ij")
-    cols = [g.ravel() for g in mesh]
+def block_columns(
+    cfg: SweepConfig, sl: tuple[slice, ...], size: int, points: np.ndarray | None = None
+) -> list[np.ndarray]:
+    """Flat per-axis values of a block's points in C order, padded to ``size`` points.
+
+    ``points``: the plan's list of flat grid indices (a refinement level, :mod:`.refine`);
+    then ``sl`` is a slice of that list."""
+    if points is None:
+        mesh = np.meshgrid(*[a.values[s] for a, s in zip(cfg.axes, sl, strict=True)], indexing="ij")
+        cols = [g.ravel() for g in mesh]
+    else:
+        index = np.unravel_index(points[sl[0]], cfg.shape)
+        cols = [a.values[i] for a, i in zip(cfg.axes, index, strict=True)]
     pad = size - cols[0].size
     return [np.concatenate([c, np.repeat(c[-1:], pad)]) for c in cols]
 
@@ -223,27 +260,45 @@ def block_columns(cfg: SweepConfig, sl: tuple[slice, ...], size: int) -> list[np
 # ------------------------------------------------------------------------------ storage
 
 
-def var_names(error_names: Sequence[str], final_names: Sequence[str] = ()) -> list[str]:
+def var_names(
+    error_names: Sequence[str], final_names: Sequence[str] = (), *, theory: bool = False
+) -> list[str]:
     errs = [f"{k}_{en}" for en in error_names for k in ("rms", "max_abs")]
-    return errs + list(FLOAT_VARS) + list(final_names) + list(BOOL_VARS) + ["stability"]
+    floats = list(FLOAT_VARS) + list(final_names) + list(THEORY_FLOAT_VARS if theory else ())
+    bools = list(BOOL_VARS) + list(THEORY_BOOL_VARS if theory else ())
+    return errs + floats + bools + ["stability"]
 
 
-def _template(cfg: SweepConfig, exp, block: Sequence[int]):
+def is_bool_var(name: str) -> bool:
+    return name in BOOL_VARS or name in THEORY_BOOL_VARS
+
+
+#: the dimension of a plan over a list of points (a refinement level)
+POINT_DIM = "point"
+
+
+def _template(cfg: SweepConfig, exp, block: Sequence[int], points: np.ndarray | None = None):
     """The result's layout as lazy (dask) arrays: writing it stores the coordinates and the
     metadata only, so setup memory does not grow with the grid (one lazy chunk a variable: the
     zarr chunks are the blocks, given by the encoding); unwritten chunks read as the fill
-    values (NaN, False, "")."""
+    values (NaN, False, "").  With ``points`` (flat grid indices) the layout is one ``point``
+    dimension with the indices as its ``index`` coordinate."""
 
-    dims = [a.name for a in cfg.axes]
-    coords = {a.name: (a.name, a.values, {"path": a.path}) for a in cfg.axes}
+    if points is None:
+        dims = [a.name for a in cfg.axes]
+        shape = cfg.shape
+        coords = {a.name: (a.name, a.values, {"path": a.path or ""}) for a in cfg.axes}
+    else:
+        dims, shape = [POINT_DIM], (len(points),)
+        coords = {"index": (POINT_DIM, np.asarray(points, dtype=np.int64))}
     data = {}
-    for v in var_names(exp.error_names, exp.final_metric_names):
-        if v in BOOL_VARS:
-            arr = da.zeros(cfg.shape, dtype=bool, chunks=-1)
+    for v in var_names(exp.error_names, exp.final_metric_names, theory=cfg.theory):
+        if is_bool_var(v):
+            arr = da.zeros(shape, dtype=bool, chunks=-1)
         elif v == "stability":
-            arr = da.full(cfg.shape, "", dtype="<U17", chunks=-1)
+            arr = da.full(shape, "", dtype="<U17", chunks=-1)
         else:
-            arr = da.full(cfg.shape, np.nan, chunks=-1)
+            arr = da.full(shape, np.nan, chunks=-1)
         data[v] = (dims, arr)
     ds = xr.Dataset(data, coords=coords)
     encoding = {v: {"chunks": tuple(block)} for v in data}
@@ -286,6 +341,18 @@ class SweepPlan:
     block: tuple[int, ...]
     blocks: list[tuple[slice, ...]]
     _arrays: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+    #: flat indices into ``cfg.shape`` of the points this plan computes (a refinement level),
+    #: or ``None`` for the whole grid
+    points: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The store's shape: the grid's, or ``(number of points,)``."""
+        return self.cfg.shape if self.points is None else (len(self.points),)
+
+    def columns(self, sl: tuple[slice, ...], size: int) -> list[np.ndarray]:
+        """The block's per-axis values, padded to ``size`` (:func:`block_columns`)."""
+        return block_columns(self.cfg, sl, size, self.points)
 
     @property
     def store(self) -> Path:
@@ -322,7 +389,7 @@ def _reason(e: BaseException) -> str:
 def _result_vars(cfg: SweepConfig) -> list[str]:
 
     exp = cfg.exp
-    return var_names(exp.error_names, exp.final_metric_names)
+    return var_names(exp.error_names, exp.final_metric_names, theory=cfg.theory)
 
 
 def read_block(group, names: Sequence[str], sl: tuple[slice, ...]) -> dict[str, np.ndarray]:
@@ -381,7 +448,7 @@ def _store_ok(plan: SweepPlan, names: Sequence[str]) -> bool:
     try:
         g = _open_group(plan.store)
         return all(
-            tuple(g[v].shape) == plan.cfg.shape and tuple(g[v].chunks) == plan.block for v in names
+            tuple(g[v].shape) == plan.shape and tuple(g[v].chunks) == plan.block for v in names
         )
     except Exception:  # a missing or bogus store, whatever zarr raises
         return False
@@ -433,9 +500,11 @@ def prepare(
     chunk: int,
     *,
     log: Callable[[str], None] | None = None,
+    points: np.ndarray | None = None,
 ) -> SweepPlan:
     """Create, or reopen and verify for resuming, the result store of a sweep in ``out``
-    (which :func:`sweep_directory` holds).
+    (which :func:`sweep_directory` holds).  ``points``: compute only these flat indices of
+    the grid (a refinement level): the store is then one ``point`` dimension.
 
     Setup can itself be resumed: ``sweep.json`` (the sweep's identity) is written first, the
     store is built under a temporary name and renamed into place, and a store that is missing
@@ -447,11 +516,12 @@ def prepare(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    block = block_shape(cfg.shape, chunk)
-    plan = SweepPlan(cfg, out, block, blocks(cfg.shape, block))
+    shape = cfg.shape if points is None else (len(points),)
+    block = block_shape(shape, chunk)
+    plan = SweepPlan(cfg, out, block, blocks(shape, block), points=points)
     names = _result_vars(cfg)
     meta_path = out / "sweep.json"
-    meta = {"digest": cfg.digest(), "block": list(block), "config": cfg.source}
+    meta = {"digest": plan_digest(cfg, points), "block": list(block), "config": cfg.source}
     for stale in out.glob("results.zarr.tmp-*"):  # an interrupted store build (we hold the lock)
         _remove(stale)
     if meta_path.exists():
@@ -484,7 +554,7 @@ def prepare(
         _remove(plan.store)
         _remove(plan.marks)
         exp = cfg.exp
-        ds, encoding = _template(cfg, exp, block)
+        ds, encoding = _template(cfg, exp, block, points)
         ds.attrs.update(
             {
                 "complete": False,
@@ -524,6 +594,18 @@ def prepare(
     return plan
 
 
+def plan_digest(cfg: SweepConfig, points: np.ndarray | None = None) -> str:
+    """The identity of a plan: the config's digest, the controller it runs (a part of a
+    several-controller sweep) and the points it computes (a refinement level)."""
+    if points is None and "controllers" not in cfg.source and cfg.refine is None:
+        return cfg.digest()  # a plain sweep: as before parts existed
+    h = hashlib.sha256(cfg.digest().encode())
+    h.update(cfg.controller.encode())
+    if points is not None:
+        h.update(np.asarray(points, dtype=np.int64).tobytes())
+    return h.hexdigest()[:16]
+
+
 def read_attrs(plan: SweepPlan) -> dict[str, Any]:
     """The result store's attributes (config, provenance, ``complete``, ``timings``)."""
     return dict(_open_group(plan.store).attrs)
@@ -555,7 +637,7 @@ def write_block(plan: SweepPlan, sl: tuple[slice, ...], arrays: Mapping[str, np.
 
 def compute_block(plan: SweepPlan, sl: tuple[slice, ...], fn: Callable, size: int) -> None:
 
-    cols = [jnp.asarray(c) for c in block_columns(plan.cfg, sl, size)]
+    cols = [jnp.asarray(c) for c in plan.columns(sl, size)]
     metrics, finals = jax.block_until_ready(fn(cols))
     exp = plan.cfg.exp
     arrays = metrics_to_arrays(metrics, plan.cfg, exp.error_names, finals)
@@ -611,7 +693,7 @@ def _run_local(cfg, plan, devices, progress) -> SweepPlan:
     size = padded_size(plan.block, n_dev)
     todo = list(plan.pending())
     if todo:
-        cols = [jnp.asarray(c) for c in block_columns(cfg, todo[0], size)]
+        cols = [jnp.asarray(c) for c in plan.columns(todo[0], size)]
     t0 = time.perf_counter()  # compile_s: tracing, lowering and XLA (or the persistent cache)
     fn = batch_function(cfg, devices)
     compile_s = 0.0

@@ -15,6 +15,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rfpt_jax.sweep.config import SweepConfig, SweepConfigError, parse_config
 from rfpt_jax.sweep.run import (
     SweepPlan,
@@ -23,26 +25,38 @@ from rfpt_jax.sweep.run import (
     check_chunk,
     compute_block,
     finalize,
+    plan_digest,
     prepare,
     sweep_directory,
 )
 
 _WORKER_FUNCTIONS: dict[tuple[str, int], Callable] = {}
+#: per worker, the compiled batch function of each (part, batch size)
 
 
 def _dask_task(
-    source: Mapping[str, Any], reference: str, out: str, block: tuple[int, ...], sl
+    source: Mapping[str, Any],
+    reference: str,
+    out: str,
+    block: tuple[int, ...],
+    sl,
+    controller: str | None = None,
+    points: np.ndarray | None = None,
 ) -> int:
     """One block on a Dask worker: compile once per worker process, compute, write region.
 
     The worker resolves the experiment by ``reference`` (a registered name, a module or an
-    absolute file reference), never by a name only the client process knows."""
+    absolute file reference), never by a name only the client process knows.  ``controller``
+    and ``points``: the part of a composite sweep (:mod:`.atlas`) the block belongs to."""
     cfg = parse_config(source, reference=reference)
-    plan = SweepPlan(cfg, Path(out), tuple(block), blocks(cfg.shape, block))
+    if controller is not None:
+        cfg = cfg.for_controller(controller)
+    shape = cfg.shape if points is None else (len(points),)
+    plan = SweepPlan(cfg, Path(out), tuple(block), blocks(shape, block), points=points)
     if plan.done(sl):
         return 0
     size = math.prod(block)
-    key = (cfg.digest(), size)
+    key = (plan_digest(cfg, points), size)
     if key not in _WORKER_FUNCTIONS:
         _WORKER_FUNCTIONS[key] = batch_function(cfg)
     compute_block(plan, sl, _WORKER_FUNCTIONS[key], size)
@@ -70,20 +84,34 @@ def run_sweep_dask(
         return _run_dask(cfg, prepare(cfg, out, chunk, log=log), client, progress)
 
 
-def _run_dask(cfg, plan, client, progress) -> SweepPlan:
+def check_reference(cfg: SweepConfig) -> None:
+    """Dask workers resolve the experiment by its reference: refuse one without."""
     if cfg.reference is None:
         raise SweepConfigError(
             f"experiment {cfg.experiment!r} was registered in this process only; Dask workers "
             "need a reference they can import ('package.module:ATTR' or 'path/to/file.py:ATTR')"
         )
+
+
+def _run_dask(cfg, plan, client, progress) -> SweepPlan:
+    check_reference(cfg)
     from distributed import as_completed  # the optional extra rfpt_jax[dask]
 
     todo = list(plan.pending())
     t0 = time.perf_counter()
+    part = cfg.controller if cfg.composite or "controllers" in cfg.source else None
     futures = [
         client.submit(
-            _dask_task, cfg.source, cfg.reference, str(plan.out), plan.block, sl, pure=False
-        )
+            _dask_task,
+            cfg.source,
+            cfg.reference,
+            str(plan.out),
+            plan.block,
+            sl,
+            part,
+            plan.points,
+            pure=False,
+        )  # fmt: skip
         for sl in todo
     ]
     points = 0

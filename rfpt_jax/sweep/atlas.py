@@ -1,0 +1,300 @@
+"""Sweeps made of parts (issue #16): one per controller (``controllers = [...]``) and, within
+each, one per refinement level (``[refine]``), assembled into ``DIR/results.zarr``.
+
+Every part is an ordinary plan of :mod:`rfpt_jax.sweep.run` in its own directory under
+``DIR/parts/<controller>/`` (a dense grid) or ``DIR/parts/<controller>/levels/L<k>/`` (the new
+points of refinement level ``k``, a one-dimensional ``point`` store): its blocks run locally,
+sharded, or as Dask tasks, and are written, read back, marked and verified on resume exactly
+as a plain sweep's.  A level's points follow from the levels before it
+(:mod:`rfpt_jax.sweep.refine`), so a resumed sweep derives them again from the verified data;
+a level directory whose recorded points differ is derived state and is rebuilt.
+
+``DIR/results.zarr`` is assembled from the parts after every run (it is derived, cheap, and
+removed while parts are pending): the finest grid, a ``controller`` dimension (last) when
+several are swept, a boolean ``computed`` for refined sweeps, and in ``attrs`` the config,
+``complete``, the summed ``timings``, ``computed_fraction`` and, with ``theory = true``, the
+band's shares (:func:`rfpt_jax.sweep.theory.band_shares`).  A config without ``controllers``
+and ``[refine]`` runs exactly as before (:func:`rfpt_jax.sweep.run.run_sweep`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from rfpt_jax.config import DEFAULTS
+from rfpt_jax.outputs import write_json
+from rfpt_jax.sweep import refine, run, scaleout
+from rfpt_jax.sweep.config import CONTROLLER_DIM, SweepConfig, SweepConfigError, load_config
+from rfpt_jax.sweep.theory import band_shares
+
+PARTS = "parts"
+LEVELS = "levels"
+
+#: ``runner(cfg, plan)`` computes a prepared plan's pending blocks and finalizes it
+Runner = Callable[[SweepConfig, run.SweepPlan], Any]
+
+
+@dataclass
+class AtlasPlan:
+    """The result of a composite sweep: ``store`` (``DIR/results.zarr``) and its class counts
+    (over the finest grid, filled points included)."""
+
+    cfg: SweepConfig
+    out: Path
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def store(self) -> Path:
+        return self.out / "results.zarr"
+
+
+def run_sweep(
+    cfg: SweepConfig | str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    chunk: int = DEFAULTS["sweep.chunk"],
+    devices: Sequence[Any] | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> run.SweepPlan | AtlasPlan:
+    """:func:`rfpt_jax.sweep.run.run_sweep` for any config: a composite one (several
+    controllers, refinement) runs as parts and returns an :class:`AtlasPlan`."""
+    if not isinstance(cfg, SweepConfig):
+        cfg = load_config(cfg)
+    if not cfg.composite:
+        return run.run_sweep(
+            cfg, out, chunk=chunk, devices=devices, progress=progress, force=force, log=log
+        )
+    run.check_chunk(chunk, 1 if devices is None else len(devices))
+    with run.sweep_directory(out, force=force):
+        return run_parts(
+            cfg, Path(out), chunk, lambda c, plan: run._run_local(c, plan, devices, progress), log
+        )
+
+
+def run_sweep_dask(
+    cfg: SweepConfig,
+    out: str | os.PathLike,
+    client,
+    *,
+    chunk: int = DEFAULTS["sweep.chunk"],
+    progress: Callable[[int, int, float], None] | None = None,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> run.SweepPlan | AtlasPlan:
+    """:func:`rfpt_jax.sweep.scaleout.run_sweep_dask` for any config (parts as in
+    :func:`run_sweep`, each level's blocks as Dask tasks)."""
+    if not cfg.composite:
+        return scaleout.run_sweep_dask(
+            cfg, out, client, chunk=chunk, progress=progress, force=force, log=log
+        )
+    run.check_chunk(chunk, 1)
+    scaleout.check_reference(cfg)
+    with run.sweep_directory(out, force=force):
+        return run_parts(
+            cfg,
+            Path(out),
+            chunk,
+            lambda c, plan: scaleout._run_dask(c, plan, client, progress),
+            log,
+        )
+
+
+def _claim(cfg: SweepConfig, out: Path, chunk: int) -> None:
+    """``DIR/sweep.json``: the composite sweep's identity (as a plain sweep's)."""
+    meta_path = out / "sweep.json"
+    meta = {"digest": cfg.digest(), "chunk": chunk, "parts": True, "config": cfg.source}
+    if meta_path.exists():
+        try:
+            old = json.loads(meta_path.read_text())
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+        except (ValueError, OSError) as e:
+            raise SweepConfigError(
+                f"{str(meta_path)!r} is corrupt ({run._reason(e)}); pass --force to discard "
+                "this sweep and start afresh"
+            ) from None
+        if old.get("digest") != meta["digest"]:
+            raise SweepConfigError(
+                f"--out {str(out)!r} holds a different sweep; choose a new DIR or pass --force"
+            )
+        if old.get("chunk") != chunk:
+            raise SweepConfigError(
+                f"--out {str(out)!r} was started with --chunk {old.get('chunk')}; resume it "
+                "with the same --chunk"
+            )
+    else:
+        for leftover in (out / "results.zarr", out / PARTS):
+            run._remove(leftover)
+        write_json(meta_path, meta)
+
+
+def run_parts(
+    cfg: SweepConfig, out: Path, chunk: int, runner: Runner, log: Callable[[str], None] | None
+) -> AtlasPlan:
+    """Run (or resume) every part of ``cfg`` in ``out`` (held by
+    :func:`rfpt_jax.sweep.run.sweep_directory`) and assemble ``out/results.zarr``."""
+    log = log or (lambda line: None)
+    _claim(cfg, out, chunk)
+    run._remove(out / "results.zarr")  # derived from the parts; rebuilt below
+    names = cfg.controllers or (cfg.controller,)
+    parts, timings = [], []
+    for name in names:
+        sub = cfg.for_controller(name) if cfg.controllers else cfg
+        ds, t = _run_controller(sub, out / PARTS / name, chunk, runner, log)
+        parts.append(ds)
+        timings.append(t)
+    if cfg.controllers:
+        ds = xr.concat(parts, dim=CONTROLLER_DIM, coords="minimal", compat="override")
+        ds = ds.assign_coords({CONTROLLER_DIM: list(names)})
+        ds = ds.transpose(*[a.name for a in cfg.axes], CONTROLLER_DIM)  # controller last
+    else:
+        ds = parts[0]
+    ds.attrs = _attrs(cfg, ds, names, timings)
+    tmp = out / f"results.zarr.tmp-{os.getpid()}"
+    run._remove(tmp)
+    ds.to_zarr(tmp, mode="w", consolidated=True, zarr_format=2)
+    os.replace(tmp, out / "results.zarr")
+    classes, counts = np.unique(ds.stability.values, return_counts=True)
+    return AtlasPlan(cfg, out, {str(c): int(n) for c, n in zip(classes, counts, strict=True)})
+
+
+def _attrs(cfg: SweepConfig, ds, names, timings) -> dict[str, Any]:
+    total: dict[str, Any] = {"points_computed": 0, "run_s": 0.0, "compile_s": 0.0, "parts": {}}
+    for name, t in zip(names, timings, strict=True):
+        total["parts"][name] = t
+        for level in t["levels"]:
+            total["points_computed"] += int(level.get("points_computed", 0))
+            total["run_s"] += float(level.get("run_s", level.get("wall_s", 0.0)) or 0.0)
+            total["compile_s"] += float(level.get("compile_s", 0.0) or 0.0)
+    attrs: dict[str, Any] = {
+        "complete": True,
+        "experiment": cfg.experiment,
+        "reference": cfg.reference or "",
+        "controller": ", ".join(names),
+        "controllers": list(names),
+        "config": json.dumps(cfg.source, default=str),
+        "tolerance": cfg.tolerance,
+        "window": list(cfg.window),
+        "horizon": cfg.horizon,
+        "dt_cycle": cfg.dt_cycle,
+        "timings": json.dumps(total),
+        **run.provenance(),
+    }
+    if "computed" in ds:
+        attrs["refine_levels"] = cfg.refine.levels
+        attrs["refine_threshold"] = cfg.refine.threshold
+        attrs["computed_fraction"] = float(ds.computed.values.mean())
+    if cfg.theory:
+        per = {}
+        for name in names:
+            sub = ds.sel({CONTROLLER_DIM: name}) if cfg.controllers else ds
+            per[name] = band_shares(sub.stability.values, sub.theory_contractive.values)
+        attrs["theory"] = json.dumps(per)
+    return attrs
+
+
+def _level_timings(plan: run.SweepPlan, points: int) -> dict[str, Any]:
+    t = json.loads(run.read_attrs(plan).get("timings", "{}"))
+    t["points"] = points
+    return t
+
+
+def _run_controller(
+    cfg: SweepConfig, out: Path, chunk: int, runner: Runner, log: Callable[[str], None]
+) -> tuple[xr.Dataset, dict[str, Any]]:
+    """One controller's part: a dense plan, or the refinement levels; its dataset on the
+    finest grid and its timings (one entry per level)."""
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.refine is None:
+        plan = run.prepare(cfg, out, chunk, log=log)
+        runner(cfg, plan)
+        ds = xr.open_zarr(plan.store).load()
+        return ds, {"levels": [_level_timings(plan, cfg.size)]}
+    return _run_levels(cfg, out, chunk, runner, log)
+
+
+def _run_levels(cfg, out, chunk, runner, log):
+    shape = cfg.shape
+    levels = cfg.refine.levels
+    names = run._result_vars(cfg)
+    flat: dict[str, np.ndarray] = {}
+    known = np.zeros(shape, dtype=bool)
+    primary = next(v for v in names if v.startswith("rms_"))
+    splits: list[np.ndarray] = []
+    timings: list[dict[str, Any]] = []
+    points = refine.base_points(shape, levels)
+    active = None
+    for level in range(levels + 1):
+        if level > 0:
+            step = refine.level_step(levels, level)
+            stab = flat["stability"].reshape(shape)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lrms = np.log10(flat[primary].reshape(shape))
+            if active is None:
+                cells = ((shape[0] - 1) // step, (shape[1] - 1) // step, *shape[2:])
+                active = np.ones(cells, dtype=bool)
+            split = refine.split_cells(stab, lrms, active, step, cfg.refine.threshold)
+            splits.append(split)
+            points = refine.new_points(split, step, known)
+            active = refine.children(split)
+            if points.size == 0:
+                break
+        d = out / LEVELS / f"L{level}"
+        _discard_stale(d, run.plan_digest(cfg, points), log)
+        plan = run.prepare(cfg, d, chunk, log=log, points=points)
+        runner(cfg, plan)
+        data = run.read_block(run._open_group(plan.store), names, (slice(None),))
+        for v in names:
+            if v not in flat:
+                fill = False if run.is_bool_var(v) else ("" if v == "stability" else np.nan)
+                dtype = data[v].dtype
+                flat[v] = np.full(math.prod(shape), fill, dtype=dtype)
+            flat[v][points] = data[v]
+        known.flat[points] = True
+        timings.append(_level_timings(plan, int(points.size)))
+    src = refine.fill_source(shape, levels, splits, known)
+    dims = [a.name for a in cfg.axes]
+    coords = {a.name: (a.name, a.values, {"path": a.path or ""}) for a in cfg.axes}
+    data_vars = {v: (dims, flat[v][src]) for v in names}
+    data_vars["computed"] = (dims, known)
+    return xr.Dataset(data_vars, coords=coords), {"levels": timings}
+
+
+def _discard_stale(directory: Path, digest: str, log: Callable[[str], None]) -> None:
+    """A level directory that computed other points (earlier levels changed) is rebuilt."""
+    meta = directory / "sweep.json"
+    if not meta.exists():
+        return
+    try:
+        same = json.loads(meta.read_text()).get("digest") == digest
+    except (ValueError, OSError, AttributeError):
+        same = False
+    if not same:
+        log(f"{str(directory)!r} was derived from other data: recomputing that level")
+        shutil.rmtree(directory)
+
+
+def class_counts(plan: run.SweepPlan | AtlasPlan) -> dict[str, int]:
+    """Points per class of a finished sweep, plain or composite."""
+    if isinstance(plan, AtlasPlan):
+        return dict(sorted(plan.counts.items()))
+    return run.class_counts(plan)
+
+
+def read_attrs(plan: run.SweepPlan | AtlasPlan) -> dict[str, Any]:
+    """The result store's attributes, plain or composite."""
+    if isinstance(plan, AtlasPlan):
+        return dict(run._open_group(plan.store).attrs)
+    return run.read_attrs(plan)
