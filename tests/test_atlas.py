@@ -21,6 +21,7 @@ from rfpt_jax.experiments.base import run_loop
 from rfpt_jax.experiments.registry import register
 from rfpt_jax.params import as_arrays, replace_leaf
 from rfpt_jax.sweep import refine
+from rfpt_jax.sweep import report as sweep_report
 from rfpt_jax.sweep.mismatch import apply_mismatch, model_pairs
 from rfpt_jax.sweep.theory import band_shares
 
@@ -155,11 +156,11 @@ def mismatch_run(tmp_path_factory):
          "grid": {"rfpt.A": {"values": [1e-2, 3e-2]}, "mismatch": {"values": [0.0, 1.0, 2.0]}}}
     )  # fmt: skip
     plan = sweep.run_sweep(cfg, d / "out", chunk=4)
-    return cfg, xr.open_zarr(plan.store).load()
+    return cfg, xr.open_zarr(plan.store).load(), d / "out"
 
 
 def test_mismatch_axis_reproduces_the_default_and_the_true_model(mismatch_run):
-    _, ds = mismatch_run
+    _, ds, _ = mismatch_run
     assert ds.stability.dims == ("rfpt.A", "mismatch", "controller")
     for c in ("C3", "C6"):
         p = dict(DUFFING.params)
@@ -178,7 +179,7 @@ def test_mismatch_axis_reproduces_the_default_and_the_true_model(mismatch_run):
 
 
 def test_rfpt_axis_leaves_a_controller_without_transform_unchanged(mismatch_run):
-    _, ds = mismatch_run
+    _, ds, _ = mismatch_run
     c3 = ds.rms_e1.sel(controller="C3")
     np.testing.assert_array_equal(c3.isel({"rfpt.A": 0}).values, c3.isel({"rfpt.A": 1}).values)
     c6 = ds.rms_e1.sel(controller="C6")
@@ -349,3 +350,20 @@ def test_killed_refined_sweep_resumes_to_the_identical_result(tmp_path):
     timings = again.attrs["timings"]
     assert cli.main(argv) == 0
     assert xr.open_zarr(tmp_path / "R" / "results.zarr").attrs["timings"] == timings
+
+
+def test_report_of_an_atlas(mismatch_run, refined_pair):
+    """stable_area.png with the converged share per controller and mismatch; the theory
+    band's shares on the page; a refined sweep's page names its computed fraction."""
+    _, ds, out = mismatch_run
+    page = sweep_report.write_report(out).read_text()
+    assert (out / "stable_area.png").stat().st_size > 10_000
+    areas = sweep_report.stable_area(ds)
+    for c in ("C3", "C6"):
+        conv = ds.stability.sel(controller=c).values == "converged"  # (A, mismatch)
+        np.testing.assert_allclose(areas[c], conv.mean(axis=0))
+    assert "Theory band" in page and "Stable area against model mismatch" in page
+    d, ref, _ = refined_pair
+    page = sweep_report.write_report(d / "R").read_text()
+    assert f"{100 * ref.attrs['computed_fraction']:.1f} % of the points computed" in page
+    assert not (d / "R" / "stable_area.png").exists()

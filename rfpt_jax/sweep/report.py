@@ -5,6 +5,16 @@ Writes into ``DIR``: ``stability.png`` (the class of every point), ``log10_rms.p
 axes and faceted over the others, with the analytic contraction boundary ``|G'| = 1`` (the
 edge of the region where ``max |G'| < 1`` along the whole trajectory) drawn as a line; and
 ``index.html`` that shows both with the config, class counts, timings and versions.
+
+Atlas sweeps (issue #16, ``docs/atlas.md``) add: the predicted band of ch. 4.2
+(``theory_contractive``, :mod:`rfpt_jax.sweep.theory`) drawn as magenta lines over the maps,
+with its shares of the converged region on the page; the refinement mesh (the computed points
+as small dots) on ``stability.png`` of a refined sweep; and, for a sweep with a ``mismatch``
+axis, ``stable_area.png``: the share of converged points of the plane of the first two axes
+against ``mismatch``, one curve per controller (the maps are faceted by ``mismatch`` and
+``controller`` like any further axis).  On log-spaced axes (and on the refined grid, which is
+uniform in the axes' own spacing) the share of grid points is the share of the plane's area on
+log axes.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from rfpt_jax import plotting
 from rfpt_jax.experiments.registry import ExperimentError, get
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
+from rfpt_jax.sweep.config import CONTROLLER_DIM, MISMATCH
 
 CLASS_COLORS = {
     "converged": "#1a9850",
@@ -35,12 +46,23 @@ CLASS_COLORS = {
 }
 
 
+def _share(v: float | None) -> str:
+    return "n/a" if v is None else f"{100 * v:.1f} %"
+
+
 class ReportError(ValueError):
     """A directory that holds no finished sweep."""
 
 
-def _fmt(v: float) -> str:
-    return f"{v:.3g}"
+def _fmt(v: Any) -> str:
+    return str(v) if isinstance(v, str | np.str_) else f"{v:.3g}"
+
+
+def _label(labels, dim: str, v: Any) -> str:
+    """A value's tick label: the experiment's name for it, else the number (or string)."""
+    if isinstance(v, str | np.str_):
+        return str(v)
+    return labels.get(dim, {}).get(float(v), _fmt(v))
 
 
 def _facets(ds) -> list[dict[str, Any]]:
@@ -50,8 +72,7 @@ def _facets(ds) -> list[dict[str, Any]]:
 
 
 def _ticks(da, dim, labels) -> list[str]:
-    names = labels.get(dim, {})
-    return [names.get(float(v), _fmt(v)) for v in da[dim].values]
+    return [_label(labels, dim, v) for v in da[dim].values]
 
 
 def _panel_2d(da, dims, labels=None):
@@ -85,7 +106,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
     cmap = ListedColormap([CLASS_COLORS[c] for c in CLASSES])
     norm = BoundaryNorm(np.arange(len(CLASSES) + 1) - 0.5, len(CLASSES))
     image = None
-    drew_boundary = False
+    drew_boundary = drew_band = drew_mesh = False
     for ax, sel in zip(axes.flat, facets, strict=False):
         sub = ds.sel(sel) if sel else ds
         if var == "stability":
@@ -107,20 +128,39 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
             drew_boundary = True
             ax.contour(c, levels=[0.5], colors="white", linewidths=2.2)
             ax.contour(c, levels=[0.5], colors="black", linewidths=1.0, linestyles="--")
+        if "theory_contractive" in sub:
+            band, _, _ = _panel_2d(sub.theory_contractive, dims, labels)
+            b = np.asarray(band, dtype=float)
+            if b.shape[0] > 1 and b.shape[1] > 1 and 0 < b.mean() < 1:
+                drew_band = True
+                ax.contour(b, levels=[0.5], colors="white", linewidths=2.4)
+                ax.contour(b, levels=[0.5], colors="#c51b7d", linewidths=1.3)
+        if var == "stability" and "computed" in sub:
+            comp, _, _ = _panel_2d(sub.computed, dims, labels)
+            yy, xx = np.nonzero(np.asarray(comp, dtype=bool))
+            ax.plot(xx, yy, ls="", marker=".", ms=1.2, color="black", alpha=0.45)
+            drew_mesh = True
         step = max(1, len(xs) // 9)
         ax.set_xticks(range(0, len(xs), step), xs[::step], rotation=45, ha="right", fontsize=8)
-        ax.set_yticks(range(len(ys)), ys, fontsize=8)
+        ystep = max(1, len(ys) // 9)
+        ax.set_yticks(range(0, len(ys), ystep), ys[::ystep], fontsize=8)
         ax.set_xlabel(dims[0])
         if len(dims) > 1:
             ax.set_ylabel(dims[1])
-        facet = [
-            f"{k} = {(labels or {}).get(k, {}).get(float(v), _fmt(v))}" for k, v in sel.items()
-        ]
+        facet = [f"{k} = {_label(labels or {}, k, v)}" for k, v in sel.items()]
         ax.set_title(", ".join(facet) or " ", fontsize=9)
     for ax in list(axes.flat)[len(facets) :]:
         ax.set_visible(False)
     boundary = [Line2D([], [], color="black", ls="--", label="|G'| = 1 (max along trajectory)")]
     boundary = boundary if drew_boundary else []
+    if drew_band:
+        boundary.append(
+            Line2D([], [], color="#c51b7d", label="theory |1 + A B (r+K) f'| = 1 (ch. 4.2)")
+        )
+    if drew_mesh:
+        boundary.append(
+            Line2D([], [], ls="", marker=".", color="black", label="computed (refinement mesh)")
+        )
     if var == "stability":
         handles = [Patch(color=CLASS_COLORS[c], label=c) for c in CLASSES] + boundary
         fig.legend(handles=handles, loc="outside lower center", ncol=6, fontsize=8, frameon=False)
@@ -132,6 +172,41 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
     with atomic_file(path) as tmp:  # a killed report leaves no half-written figure
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plotting.close(fig)
+
+
+def stable_area(ds) -> dict[str, np.ndarray]:
+    """``{controller: share of converged points of the first two axes' plane}`` against the
+    ``mismatch`` coordinate (other axes are averaged over).  Shapes: each ``(n_mismatch,)``."""
+    conv = ds.stability == "converged"
+    dims = list(ds.stability.dims)
+    plane = [d for d in dims if d not in (MISMATCH, CONTROLLER_DIM)]
+    share = conv.mean(dim=plane)
+    if CONTROLLER_DIM in share.dims:
+        return {
+            str(c): np.asarray(share.sel({CONTROLLER_DIM: c}).values, dtype=float)
+            for c in ds[CONTROLLER_DIM].values
+        }
+    return {str(ds.attrs["controller"]): np.asarray(share.values, dtype=float)}
+
+
+def _stable_area_figure(ds, path: Path, title: str) -> dict[str, np.ndarray]:
+    areas = stable_area(ds)
+    m = ds[MISMATCH].values
+    fig, ax = plotting.subplots(figsize=(6.0, 4.0), layout="constrained")
+    for c, a in areas.items():
+        ax.plot(m, 100 * a, marker="o", ms=3.5, label=c)
+    ax.axvline(1.0, color="grey", lw=0.8, ls=":", label="experiment's model (mismatch = 1)")
+    ax.set_xlabel("mismatch (0: true model, 1: the experiment's model)")
+    dims = [d for d in ds.stability.dims if d not in (MISMATCH, CONTROLLER_DIM)][:2]
+    ax.set_ylabel(f"converged share of {' x '.join(dims)} (%)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    with atomic_file(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plotting.close(fig)
+    return areas
 
 
 def write_report(directory: str | Path) -> Path:
@@ -185,6 +260,44 @@ def write_report(directory: str | Path) -> Path:
     )
     for v in extra:
         _heatmaps(ds, v, directory / f"{v}.png", f"{who}: {v}", log=False, labels=labels)
+    atlas = ""
+    if MISMATCH in ds.stability.dims and ds.stability.ndim >= 3:
+        areas = _stable_area_figure(
+            ds, directory / "stable_area.png", f"{who}: stable area against model mismatch"
+        )
+        rows_a = "".join(
+            f"<tr><td>{_fmt(float(m))}</td>"
+            + "".join(f"<td>{100 * a[i]:.1f} %</td>" for a in areas.values())
+            + "</tr>"
+            for i, m in enumerate(ds[MISMATCH].values)
+        )
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in areas)
+        atlas += (
+            '<h2>Stable area against model mismatch</h2><img src="stable_area.png" '
+            'alt="stable area"><table><tr><th>mismatch</th>'
+            f"{head}</tr>{rows_a}</table>"
+        )
+    if "theory" in ds.attrs:
+        shares = json.loads(ds.attrs["theory"])
+        rows_t = "".join(
+            f"<tr><td>{html.escape(c)}</td><td>{s['converged_points']}</td>"
+            f"<td>{s['band_points']}</td><td>{_share(s['converged_in_band'])}</td>"
+            f"<td>{_share(s['band_converged'])}</td></tr>"
+            for c, s in shares.items()
+        )
+        atlas += (
+            "<h2>Theory band (ch. 4.2)</h2><p>Magenta: the edge of the band where the "
+            "linearized |G'| = |1 + A B (r + K) f'| stays below 1 over the window, f' the true "
+            "response's sensitivity along the run.</p><table><tr><th>controller</th>"
+            "<th>converged</th><th>band</th><th>converged in band</th><th>band converged</th>"
+            f"</tr>{rows_t}</table>"
+        )
+    if "computed_fraction" in ds.attrs:
+        atlas += (
+            f"<p>Refined {ds.attrs['refine_levels']} levels: "
+            f"{100 * ds.attrs['computed_fraction']:.1f} % of the points computed; the dots on "
+            "the class map are the computed points.</p>"
+        )
     classes, counts = np.unique(ds.stability.values, return_counts=True)
     rows = "".join(
         f"<tr><td>{html.escape(str(c))}</td><td>{n}</td></tr>"
@@ -206,6 +319,7 @@ boundary: inside it |G'| &lt; 1 at every cycle of the window.</p>
 <h2>Stability class</h2><img src="stability.png" alt="stability classes">
 <h2>Tracking error</h2><img src="log10_rms.png" alt="log10 rms">
 {"".join(f'<h2>{html.escape(v)}</h2><img src="{v}.png" alt="{html.escape(v)}">' for v in extra)}
+{atlas}
 <h2>Class counts</h2><table><tr><th>class</th><th>points</th></tr>{rows}</table>
 <h2>Config</h2><pre>{html.escape(config)}</pre>
 <h2>Run</h2><pre>timings: {html.escape(str(timings))}
