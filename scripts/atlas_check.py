@@ -6,7 +6,10 @@ logspace[1, 4]: the dense 65 x 33 sweep against the one refined from 17 x 9 with
 refined map's computed fraction and both sweeps' timings; exit code 1 if agreement < 98 % or
 computed fraction > 40 %.
 
-    python scripts/atlas_check.py [--out DIR] [--horizon 10] [--base 17 9] [--levels 2]
+    python scripts/atlas_check.py [--out DIR] [--horizon 10] [--window-start 5]
+                                  [--base 17 9] [--levels 2]
+
+``--horizon 20 --base 33 17 --levels 3`` is the cost at the atlas configs' 257 x 129.
 
 Runs both sweeps in this process, one after the other (about 3 x 10^7 cycles in all).
 """
@@ -27,12 +30,12 @@ from rfpt_jax.compile_cache import enable_compilation_cache
 from rfpt_jax.sweep.refine import agreement
 
 
-def config(nx: int, ny: int, horizon: float, levels: int | None) -> dict:
+def config(nx: int, ny: int, horizon: float, start: float, levels: int | None) -> dict:
     src = {
         "experiment": "ch6-duffing",
         "controller": "C6",
         "horizon": horizon,
-        "window": [horizon / 2, horizon],
+        "window": [start, horizon],
         "grid": {
             "rfpt.A": {"logspace": [-4, 0, nx]},
             "rfpt.K": {"logspace": [1, 4, ny], "negate": True},
@@ -47,6 +50,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="atlas-check", help="directory for both sweeps")
     ap.add_argument("--horizon", type=float, default=10.0)
+    ap.add_argument("--window-start", type=float, default=5.0)
     ap.add_argument("--base", type=int, nargs=2, default=(17, 9))
     ap.add_argument("--levels", type=int, default=2)
     ap.add_argument("--chunk", type=int, default=1024)
@@ -59,8 +63,8 @@ def main() -> int:
     times = {}
     stores = {}
     for name, src in (
-        ("dense", config(nx, ny, args.horizon, None)),
-        ("refined", config(bx, by, args.horizon, L)),
+        ("dense", config(nx, ny, args.horizon, args.window_start, None)),
+        ("refined", config(bx, by, args.horizon, args.window_start, L)),
     ):
         cfg = sweep.parse_config(src)
         t0 = time.perf_counter()
@@ -74,7 +78,10 @@ def main() -> int:
         c: int((dense.stability.values == c).sum())
         for c in sorted(set(dense.stability.values.ravel()))
     }
-    print(f"grid {nx} x {ny} (refined from {bx} x {by}, levels = {L}), horizon {args.horizon:g} s")
+    print(
+        f"grid {nx} x {ny} (refined from {bx} x {by}, levels = {L}), horizon {args.horizon:g} s,"
+        f" window [{args.window_start:g}, {args.horizon:g}] s"
+    )
     print(f"dense classes: {json.dumps(classes)}")
     print(
         f"agreement: {agree:.4f} "

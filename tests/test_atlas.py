@@ -125,6 +125,7 @@ def test_mismatch_pairs_per_plant():
     chua = dict(model_pairs(get("ch5-chua")))
     assert chua == {"C1": "C1s", "C2": "C2s", "L": "Ls", "G": "Gs"}
     assert dict(model_pairs(get("ch7-double-pendulum"))) == {"M": "M", "m1": "m1", "m2": "m2"}
+    assert dict(model_pairs(get("ch5-fhn"))) == {"a": "a2", "b": "b2", "gc": "gc"}
 
 
 def test_mismatch_zero_gives_the_true_model_and_one_the_default():

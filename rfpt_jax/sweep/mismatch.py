@@ -32,6 +32,8 @@ from rfpt_jax.experiments.base import Experiment
 MODEL_OF_PLANT: dict[str, dict[str, str]] = {
     # slave (3.7): y2' = -delta2 y2 + alpha2 y1 - beta2 y1^3 + a cos(omega t) + u
     "Duffing": {"alpha": "alpha2", "beta": "beta2", "delta": "delta2", "a": "a", "omega": "omega"},
+    # slave neuron (3.2): phi_2 with a2, y2' = b2 y1; the coupling gc is shared
+    "FitzHughNagumo": {"a": "a2", "b": "b2", "gc": "gc", "A_exct": "A_exct", "f_exct": "f_exct"},
     # slave circuit (3.5): the model names the master's parameters but models the slave
     "MatsumotoChua": {"C1": "C1s", "C2": "C2s", "L": "Ls", "G": "Gs", "Ss": "Sss", "Sb": "Sbs"},
 }
