@@ -368,3 +368,15 @@ def test_report_of_an_atlas(mismatch_run, refined_pair):
     page = sweep_report.write_report(d / "R").read_text()
     assert f"{100 * ref.attrs['computed_fraction']:.1f} % of the points computed" in page
     assert not (d / "R" / "stable_area.png").exists()
+
+
+def test_report_names_the_experiments_primary_error(tmp_path):
+    """The store's variables read back in alphabetical order; the report's RMS map and page
+    still use the experiment's first error (ch5-chua: e_vC2, not e_iL)."""
+    cfg = sweep.parse_config(
+        {"experiment": "ch5-chua", "controller": "C2", "horizon": 0.5, "window": [0.25, 0.5],
+         "grid": {"rfpt.A": {"values": [5e-5, 1e-4]}}}
+    )  # fmt: skip
+    plan = sweep.run_sweep(cfg, tmp_path / "c", chunk=2)
+    page = sweep_report.write_report(plan.store.parent).read_text()
+    assert "of e_vC2 &le;" in page and "e_iL &le;" not in page

@@ -245,7 +245,11 @@ def write_report(directory: str | Path) -> Path:
         exp = None
     labels = dict(exp.axis_labels) if exp is not None else {}
     extra = [v for v in (exp.sweep_heatmaps if exp is not None else ()) if v in ds]
+    # the primary error is the experiment's first (the one the classes use); the store's
+    # variables come back in alphabetical order, so the first rms_ there may be another
     primary = next(v for v in ds.data_vars if v.startswith("rms_"))
+    if exp is not None and f"rms_{exp.error_names[0]}" in ds:
+        primary = f"rms_{exp.error_names[0]}"
     who = f"{ds.attrs['experiment']} {ds.attrs['controller']}"
     w = ds.attrs["window"]
     _heatmaps(
