@@ -77,9 +77,14 @@ def run_sweep(
             cfg, out, chunk=chunk, devices=devices, progress=progress, force=force, log=log
         )
     run.check_chunk(chunk, 1 if devices is None else len(devices))
+    compiled: dict = {}  # levels of one block size compile once
     with run.sweep_directory(out, force=force):
         return run_parts(
-            cfg, Path(out), chunk, lambda c, plan: run._run_local(c, plan, devices, progress), log
+            cfg,
+            Path(out),
+            chunk,
+            lambda c, plan: run._run_local(c, plan, devices, progress, compiled),
+            log,
         )
 
 
@@ -235,6 +240,9 @@ def _run_levels(cfg, out, chunk, runner, log):
     splits: list[np.ndarray] = []
     timings: list[dict[str, Any]] = []
     points = refine.base_points(shape, levels)
+    # every level's blocks are at most the base level's size, so that they share one batch
+    # shape (one compilation) unless the base level is larger than --chunk
+    chunk = min(chunk, int(points.size))
     active = None
     for level in range(levels + 1):
         if level > 0:

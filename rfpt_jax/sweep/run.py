@@ -688,18 +688,26 @@ def run_sweep(
         return _run_local(cfg, prepare(cfg, out, chunk, log=log), devices, progress)
 
 
-def _run_local(cfg, plan, devices, progress) -> SweepPlan:
+def _run_local(cfg, plan, devices, progress, compiled: dict | None = None) -> SweepPlan:
+    """Compute ``plan``'s pending blocks in this process and finalize it.  ``compiled``: a
+    cache of compiled batch functions by (config, controller, batch size), shared by the
+    parts of a composite sweep so that levels with the same block size compile once."""
     n_dev = 1 if devices is None else len(devices)
     size = padded_size(plan.block, n_dev)
     todo = list(plan.pending())
     if todo:
         cols = [jnp.asarray(c) for c in plan.columns(todo[0], size)]
     t0 = time.perf_counter()  # compile_s: tracing, lowering and XLA (or the persistent cache)
+    key = (cfg.digest(), cfg.controller, size)
     fn = batch_function(cfg, devices)
     compile_s = 0.0
-    if todo:
+    if todo and compiled is not None and key in compiled:
+        fn = compiled[key]
+    elif todo:
         fn = fn.lower(cols).compile()
         compile_s = time.perf_counter() - t0
+        if compiled is not None:
+            compiled[key] = fn
     t1 = time.perf_counter()
     for i, sl in enumerate(todo):
         compute_block(plan, sl, fn, size)

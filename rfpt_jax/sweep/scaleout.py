@@ -25,7 +25,6 @@ from rfpt_jax.sweep.run import (
     check_chunk,
     compute_block,
     finalize,
-    plan_digest,
     prepare,
     sweep_directory,
 )
@@ -56,7 +55,7 @@ def _dask_task(
     if plan.done(sl):
         return 0
     size = math.prod(block)
-    key = (plan_digest(cfg, points), size)
+    key = (cfg.digest(), cfg.controller, size)  # the levels of a part share it
     if key not in _WORKER_FUNCTIONS:
         _WORKER_FUNCTIONS[key] = batch_function(cfg)
     compute_block(plan, sl, _WORKER_FUNCTIONS[key], size)
