@@ -107,6 +107,16 @@ def test_mismatch_needs_an_approximate_model(tmp_path, capsys):
     with pytest.raises(sweep.SweepConfigError, match="no approximate-model parameter"):
         sweep.parse_config({"experiment": "duffing-no-model", "controller": "C3",
                             "grid": {"mismatch": {"values": [0.0]}}})  # fmt: skip
+    f = _write(tmp_path, """
+        experiment = "duffing-no-model"
+        controller = "C3"
+        [grid]
+        "mismatch" = { values = [0.0, 1.0] }
+        """)  # fmt: skip
+    assert cli.main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no approximate-model parameter" in err and "\n" not in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_single_controller_keeps_todays_layout():

@@ -240,8 +240,8 @@ def _run_levels(cfg, out, chunk, runner, log):
     splits: list[np.ndarray] = []
     timings: list[dict[str, Any]] = []
     points = refine.base_points(shape, levels)
-    # every level's blocks are at most the base level's size, so that they share one batch
-    # shape (one compilation) unless the base level is larger than --chunk
+    # blocks of at most the base level's size: levels at least that large share its batch
+    # shape, so in one process they compile once
     chunk = min(chunk, int(points.size))
     active = None
     for level in range(levels + 1):
