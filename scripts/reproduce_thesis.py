@@ -1,9 +1,16 @@
-"""Full-length reproductions of every registered thesis experiment (not run in CI).
+"""The thesis claims ledger: every registered experiment at thesis horizons, with its readings.
 
-    python scripts/reproduce_thesis.py [--out runs] [EXPERIMENT ...]
+    python scripts/reproduce_thesis.py --out DIR [--docs docs/claims.md]
+        [--readings DIR2/readings.json] [--before docs/claims-before.json] [EXPERIMENT ...]
 
-Each experiment is run exactly as ``rfpt run EXPERIMENT --out OUT/EXPERIMENT`` (thesis
-horizons, e.g. 50 s for ch6-duffing) and its claims are printed from ``summary.json``.
+Each experiment runs as ``rfpt run EXPERIMENT`` would (its defaults, then each of its
+``Experiment.readings``) into ``DIR/runs/``; ``DIR/claims.json`` gets one record per claim
+(``experiment``, ``claim``, ``measured``, ``holds``, ``verdict``, ``reading``,
+``readings_tried``; see :mod:`rfpt_jax.experiments.ledger`), and ``--docs`` the generated
+markdown (``-`` skips it).  ``--readings`` feeds in the heavier readings of
+``scripts/readings.py``; ``--before`` is a per-claim list of an earlier ledger (its counts are
+shown beside today's).  Naming experiments limits the ledger to them (then ``--docs`` defaults
+to ``-``).  Bad input exits with one line and code 2.
 """
 
 from __future__ import annotations
@@ -11,28 +18,77 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
-from rfpt_jax.cli import main as rfpt_main
 from rfpt_jax.experiments import names
+from rfpt_jax.experiments.ledger import (
+    LedgerError,
+    counts,
+    load_readings,
+    render_markdown,
+    run_ledger,
+)
+from rfpt_jax.experiments.runner import RunError
+from rfpt_jax.outputs import write_json
 
 
-def main() -> int:
+def _writable(path: Path, what: str) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".ledger-probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise LedgerError(f"{what} {path}: not a writable directory ({e.strerror})") from None
+
+
+def before_counts(path: Path) -> dict[str, int]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise LedgerError(f"--before {path}: not a readable JSON file ({e})") from None
+    return data["counts"] if isinstance(data, dict) and "counts" in data else counts(data)
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="runs")
-    ap.add_argument("experiments", nargs="*", default=names())
-    args = ap.parse_args()
-    failed = 0
-    for name in args.experiments:
-        out = Path(args.out) / name
-        code = rfpt_main(["run", name, "--out", str(out)])
-        if code:
-            return code
-        summary = json.loads((out / "summary.json").read_text())
-        for c in summary["claims"]:
-            failed += not c["holds"]
-            print(f"[{'holds' if c['holds'] else 'MISS '}] {name}: {c['claim']}: {c['measured']}")
-    print(f"{failed} claim(s) did not reproduce")
+    ap.add_argument("--out", required=True, help="directory for claims.json and the runs")
+    ap.add_argument("--docs", default=None, help="markdown to write (default docs/claims.md)")
+    ap.add_argument("--readings", default=None, help="readings.json of scripts/readings.py")
+    ap.add_argument("--before", default=None, help="an earlier ledger's per-claim list")
+    ap.add_argument("experiments", nargs="*")
+    args = ap.parse_args(argv)
+    try:
+        known = names()
+        unknown = [e for e in args.experiments if e not in known]
+        if unknown:
+            raise LedgerError(
+                f"unknown experiment {', '.join(map(repr, unknown))}; known: {', '.join(known)}"
+            )
+        chosen = args.experiments or known
+        docs = args.docs or ("-" if args.experiments else "docs/claims.md")
+        out = Path(args.out)
+        _writable(out, "--out")
+        if docs != "-":
+            _writable(Path(docs).parent, "--docs")
+        fed = load_readings(args.readings) if args.readings else []
+        before = before_counts(Path(args.before)) if args.before else None
+        t0 = time.perf_counter()
+        records, times = run_ledger(chosen, out, fed)
+    except (LedgerError, RunError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    total = time.perf_counter() - t0
+    write_json(out / "claims.json", records)
+    write_json(
+        out / "ledger.json",
+        {"counts": counts(records), "before": before, "times_s": times, "total_s": total},
+    )
+    if docs != "-":
+        Path(docs).write_text(render_markdown(records, before, times))
+    print(f"{len(records)} claims in {total:.0f} s: {counts(records)}")
+    print(f"wrote {out / 'claims.json'}" + ("" if docs == "-" else f" and {docs}"))
     return 0
 
 

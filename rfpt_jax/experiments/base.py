@@ -97,11 +97,16 @@ class Claim:
     """A thesis claim evaluated on the measured metrics.
 
     ``measure(metrics)`` returns the measured number; ``holds(value, metrics)`` decides.
+    For the claims ledger (:mod:`rfpt_jax.experiments.ledger`): ``misprint`` names the
+    misprinted equations (``ledger.MISPRINTS`` keys, ``;``-separated) the claim is evaluated
+    through, and ``miss`` is one sentence on why the claim does not reproduce where it does not.
     """
 
     claim: str
     measure: Callable[[Mapping[str, Mapping[str, Any]]], float]
     holds: Callable[[float, Mapping[str, Mapping[str, Any]]], bool]
+    misprint: str = ""
+    miss: str = ""
 
 
 @dataclass(frozen=True)

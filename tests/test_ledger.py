@@ -1,0 +1,166 @@
+"""The claims ledger: verdict rule, every registered claim recorded, markdown, script input."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+import rfpt_jax.experiments.ch11_traffic as traffic
+import rfpt_jax.experiments.ch12_abs.runs as abs_runs
+from rfpt_jax.experiments import get, names
+from rfpt_jax.experiments.base import Reading
+from rfpt_jax.experiments.ledger import (
+    MISPRINTS,
+    VERDICTS,
+    LedgerError,
+    claim_record,
+    counts,
+    experiment_records,
+    load_readings,
+    render_markdown,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _AnyCase(dict):
+    """Fake per-case numbers: every case has every metric, 1.0."""
+
+    def __getitem__(self, key):
+        return defaultdict(lambda: 1.0)
+
+
+def _extend_claims(name: str) -> list[dict]:
+    """The claims an experiment's ``extend`` step adds to its summary, on fake case numbers."""
+    if name == "ch12-abs":
+        return abs_runs.claims(_AnyCase())
+    if name == "ch11-traffic":
+        stat = {"rms": 1.0, "share_one_sign": 1.0, "mean": 0.0, "bias_over_rms": 0.0}
+        cases = {
+            f"Ex{ex}/{c}-{m}/{traffic.dt_label(dt)}": {"dense": stat}
+            for ex in (1, 2)
+            for c in ("C1", "C2")
+            for m in ("exact", "approx")
+            for dt in (traffic.DT_SLOW, traffic.DT_FAST)
+        }
+        # extend also adds three stationary-analysis claims (stable, monotone, fit) and keeps
+        # the observations (thesis_claim False) out of the claims
+        stationary = [{"claim": f"ch11 stationary claim {k}"} for k in range(3)]
+        return stationary + [
+            c for c in traffic.case_claims(cases) if c.get("thesis_claim") is not False
+        ]
+    return []
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location(
+        "reproduce_thesis", ROOT / "scripts/reproduce_thesis.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_verdict_rule():
+    r = claim_record("ch5-fhn", 0, "c", 0.3, True)
+    assert r["verdict"] == "reproduces" and r["reading"] == "default"
+    r = claim_record("ch9-flc-pendulum", 0, "c", 0.3, True, misprints=["(3.11)-(3.12)"])
+    assert r["verdict"] == "reproduces_after_misprint"
+    tried = [
+        {"reading": "a", "measured": 5.0, "holds": False},
+        {"reading": "b", "measured": 0.4, "holds": True},
+    ]
+    r = claim_record("ch5-fhn", 1, "c", 1.36, False, tried)
+    assert r["verdict"] == "reproduces_under_reading"
+    # the holding reading is reported with its number; the default's number is kept
+    assert (r["reading"], r["measured"], r["holds"]) == ("b", 0.4, True)
+    assert (r["default_measured"], r["default_holds"]) == (1.36, False)
+    r = claim_record("ch5-fhn", 1, "c", float("inf"), False, tried[:1], miss="why.")
+    assert r["verdict"] == "does_not_reproduce" and r["explanation"] == "why."
+    assert r["measured"] is None  # a diverged number is never 0
+    assert r["readings_tried"][0]["measured"] == 5.0
+
+
+def test_miss_without_reading_is_refused():
+    with pytest.raises(LedgerError, match="no reading was tried"):
+        claim_record("ch5-fhn", 2, "a claim", 1.0, False, [])
+    with pytest.raises(LedgerError, match="unknown misprint"):
+        claim_record("ch5-fhn", 2, "a claim", 1.0, True, misprints=["(9.99)"])
+
+
+def test_every_registered_claim_gets_a_verdict_and_is_rendered():
+    """Every experiment's own claims (real texts, fake numbers) come out as records, and the
+    markdown holds each of them."""
+    records = []
+    for name in names():
+        exp = get(name)
+        texts = [c.claim for c in exp.claims] + [c["claim"] for c in _extend_claims(name)]
+        default = [
+            {"claim": c, "measured": float(i), "holds": i % 2 == 0} for i, c in enumerate(texts)
+        ]
+        fed = [
+            {
+                "experiment": name,
+                "claim": i,
+                "reading": "fake",
+                "measured": -1.0,
+                "holds": i % 4 == 1,
+            }
+            for i in range(len(default))
+        ]
+        recs = experiment_records(name, default, {}, fed, exp)
+        assert [r["claim"] for r in recs] == texts
+        assert all(r["verdict"] in VERDICTS for r in recs)
+        records += recs
+    assert len(records) >= 74  # the claims `rfpt run` checked when the ledger was built
+    md = render_markdown(records, before=counts(records))
+    for r in records:
+        assert r["claim"].replace("|", "\\|") in md
+    for m in MISPRINTS:
+        assert m.key in md
+    c = counts(records)
+    assert sum(c.values()) == len(records) and c["does_not_reproduce"] > 0
+
+
+def test_readings_match_by_text_and_index():
+    default = [
+        {"claim": "one", "measured": 2.0, "holds": False},
+        {"claim": "two", "measured": 3.0, "holds": False},
+    ]
+    only_first = Reading("r1", "first only", claims=(0,))
+    both = Reading("r2", "both")
+    readings = {
+        "r1": (only_first, [{"claim": "one", "measured": 0.5, "holds": True},
+                            {"claim": "two", "measured": 0.5, "holds": True}]),
+        "r2": (both, [{"claim": "two", "measured": 9.0, "holds": False}]),
+    }  # fmt: skip
+    recs = experiment_records("x", default, readings)
+    assert recs[0]["verdict"] == "reproduces_under_reading" and recs[0]["reading"] == "r1"
+    assert recs[1]["verdict"] == "does_not_reproduce"
+    assert [t["reading"] for t in recs[1]["readings_tried"]] == ["r2"]
+    assert recs[1]["readings_tried"][0]["measured"] == 9.0
+
+
+def test_load_readings(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps([{"experiment": "x", "claim": 0, "reading": "s", "measured": 1.0}]))
+    with pytest.raises(LedgerError, match="lacks one of"):
+        load_readings(p)
+    with pytest.raises(LedgerError, match="no such file"):
+        load_readings(tmp_path / "none.json")
+
+
+def test_script_bad_input(tmp_path, capsys):
+    main = _script().main
+    assert main(["--out", str(tmp_path / "o"), "no-such-experiment"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no-such-experiment" in err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["--out", str(blocker / "sub"), "ch5-chua"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and "writable" in err
