@@ -47,6 +47,7 @@ from rfpt_jax.experiments.base import (
     Case,
     Claim,
     Experiment,
+    Reading,
     Settings,
     case_params,
     run_loop,
@@ -237,6 +238,29 @@ def plot_paths(out: Path, summary: dict, params: Mapping[str, Any], settings: Se
     plotting.close(fig)
 
 
+#: readings of ch. 10's open disturbance (amplitudes and form not given; 0.4 m/s^2 on x'' and
+#: 0.5 rad/s^2 on theta'' by default, ch. 9's values)
+READINGS = (
+    Reading(
+        "disturbance-x4",
+        "disturbance amplitudes x4 (1.6 m/s^2 on x'', 2.0 rad/s^2 on theta'')",
+        overrides={"plant.dist_x": 1.6, "plant.dist_th": 2.0},
+        claims=(0, 1),
+    ),
+    Reading(
+        "disturbance-x0.25",
+        "disturbance amplitudes x0.25 (0.1 m/s^2 on x'', 0.125 rad/s^2 on theta'')",
+        overrides={"plant.dist_x": 0.1, "plant.dist_th": 0.125},
+        claims=(0, 1),
+    ),
+    Reading(
+        "disturbance-theta-only",
+        "the sinusoid on theta'' only (none on x'')",
+        overrides={"plant.dist_x": 0.0},
+        claims=(0, 1),
+    ),
+)
+
 EXPERIMENT = Experiment(
     name="ch10-nn-pendulum",
     description="Cart-pendulum tracking with an MLP kinematic law (PD-taught) without (C1) and "
@@ -253,6 +277,7 @@ EXPERIMENT = Experiment(
     cases=CASES,
     figures=("tracking", "response", "control"),
     extend=plot_paths,
+    readings=READINGS,
 )
 
 

@@ -39,6 +39,7 @@ from rfpt_jax.experiments.base import (
     Case,
     Claim,
     Experiment,
+    Reading,
     Settings,
     case_metric,
     claim_metric,
@@ -186,6 +187,37 @@ CASES = (
     Case("disturbed", "with disturbance", {"plant.disturbance": 1.0}),
 )
 
+#: readings of ch. 5.2's open choices: the disturbances' frequencies ("high-frequency periodic
+#: signals with half amplitude of I", frequency not given: 10 and 15 Hz by default) and the
+#: integration (the thesis used Scilab's adaptive solver; ``scripts/readings.py`` runs that
+#: integrator, atol 1e-2, rtol 1e-3, as reading ``scilab-integrator``)
+READINGS = (
+    Reading(
+        "disturbance-3Hz",
+        "disturbance frequencies 3 and 4.5 Hz (about 2.5x the excitation's 1.271 Hz)",
+        overrides={"plant.f1": 3.0, "plant.f2": 4.5},
+        claims=(1, 3, 5),
+    ),
+    Reading(
+        "disturbance-50Hz",
+        "disturbance frequencies 50 and 75 Hz",
+        overrides={"plant.f1": 50.0, "plant.f2": 75.0},
+        claims=(1, 3, 5),
+    ),
+    Reading(
+        "disturbance-full-amplitude",
+        "disturbance amplitude 0.5, the excitation's own (reading 'half amplitude' as the "
+        "peak-to-peak half of I's 2 x 0.5)",
+        overrides={"plant.D1": 0.5, "plant.D2": 0.5},
+        claims=(1, 3, 5),
+    ),
+    Reading(
+        "substeps-8",
+        "8 fixed Tsit5 substeps per 2 ms cycle instead of 2 (is a miss an integration artefact?)",
+        settings={"substeps": 8},
+    ),
+)
+
 EXPERIMENT = Experiment(
     name="ch5-fhn",
     description="Two FitzHugh-Nagumo neurons synchronized by PD and RFPT G2, "
@@ -202,6 +234,7 @@ EXPERIMENT = Experiment(
     cases=CASES,
     figures=("tracking", "response", "scatter"),
     extra_metrics=transient_metrics,
+    readings=READINGS,
 )
 
 
@@ -302,6 +335,18 @@ CLAIMS_NOISE = (
     ),
 )
 
+#: readings of ch. 5.2.1's open noise amplitude (sigma per sample on x1 and y1; 1e-6 by
+#: default): the claims over a range of sigma (each a full 30 s run of the six cases)
+READINGS_NOISE = tuple(
+    Reading(
+        f"noise-sigma-{sigma:.0e}",
+        f"sensor noise sigma = {sigma:.0e} per sample on x1, y1 (default {NOISE_STD:.0e})",
+        overrides={"sensing.noise_std": sigma},
+        claims=(1, 2, 5, 6, 7),
+    )
+    for sigma in (1e-8, 1e-7, 1e-5)
+)
+
 EXPERIMENT_NOISE = Experiment(
     name="ch5-fhn-noise",
     description="FitzHugh-Nagumo synchronization with noisy sensors, backward differences "
@@ -318,4 +363,5 @@ EXPERIMENT_NOISE = Experiment(
     cases=CASES_NOISE,
     figures=("tracking", "response", "scatter"),
     extra_metrics=final_metrics,
+    readings=READINGS_NOISE,
 )

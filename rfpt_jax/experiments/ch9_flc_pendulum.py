@@ -44,6 +44,7 @@ from rfpt_jax.experiments.base import (
     Case,
     Claim,
     Experiment,
+    Reading,
     Settings,
     case_params,
     simulate_controller,
@@ -264,25 +265,106 @@ def plot_angles(out: Path, summary: dict, params: Mapping[str, Any], settings: S
 
 LABELS = {"C1": "FLC", "C2": "FLC + RFPT G1 (printed K=-1e5)", "C3": "FLC + RFPT G1 (K=+1e5)"}
 
-EXPERIMENT = Experiment(
-    name="ch9-flc-pendulum",
-    description="Cart-pendulum balanced by a Mamdani FLC without (C1) and with RFPT G1, "
-    "as printed (C2) and with K = +1e5 (C3), ch. 9.3",
-    plant=PLANT,
-    params=PARAMS,
-    settings=SETTINGS,
-    controllers={
-        "C1": lambda: flc_controller(),
-        "C2": lambda: flc_controller(transform=rfpt.g1()),
-        "C3": lambda: flc_controller(transform=rfpt.g1(), key="G1s"),
-    },
-    initial_state=initial_state,
-    error_fn=error_fn,
-    error_names=("theta", "xc"),
-    claims=CLAIMS,
-    labels=LABELS,
-    cases=CASES,
-    figures=("tracking", "response", "control"),
-    extra_metrics=flc_metrics,
-    extend=plot_angles,
+#: the forms of G1 :func:`make_experiment` knows: ``scalar`` (4.6) and ``vector`` (ch. 7.2)
+FORMS: dict[str, Any] = {"scalar": rfpt.g1, "vector": rfpt.vector}
+
+#: the readings of ch. 9's open choices the claims ledger runs itself (the universe readings,
+#: heavier, are run by ``scripts/readings.py``: :data:`UNIVERSE_READINGS`)
+READINGS = (
+    Reading(
+        "K-sign-flipped",
+        "C2's G1 with K = +1e5 (B K < 0 contracts; the printed K = -1e5 expands, G' ~ 1.7)",
+        overrides={"rfpt.G1.K": 1e5},
+        claims=(0, 1, 2),
+    ),
+    Reading(
+        "vector-form",
+        "G1 in the vector form of ch. 7.2 (used 'from this point' on) instead of (4.6)",
+        experiment="rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_VECTOR",
+    ),
+)
+
+
+def make_experiment(
+    form: str = "scalar",
+    *,
+    theta_max: float = fuzzy.CH9_THETA_MAX,
+    omega_max: float = fuzzy.CH9_OMEGA_MAX,
+    force_max: float = fuzzy.CH9_FORCE_MAX,
+    name: str = "ch9-flc-pendulum",
+) -> Experiment:
+    """ch. 9's experiment with G1 in ``form`` (:data:`FORMS`) and the FLC's universes
+    ``[-max, max]`` for theta (rad), theta' (rad/s) and F (N).
+
+    **The form.** Ch. 9.2 extends the FLC "with the first type RFPT (see Section 4.3)", the
+    scalar (4.6), and its G1 transforms one signal (the force); ch. 7.2's vector form is
+    introduced for functions "with multiple inputs".  So the default is ``scalar``; ``vector``
+    is a reading (in one dimension the two differ by ``2 B sigma(A|h|) u`` for ``h < 0``,
+    small next to ``B sigma K`` when ``|K| >> |u|``).  The default universes are
+    ``docs/ch9-flc-pendulum.md``'s; a variant (another form or universes) draws no figures.
+    """
+    if form not in FORMS:
+        raise ValueError(f"unknown G1 form {form!r}; known: {', '.join(FORMS)}")
+    transform = FORMS[form]
+    default = (form, theta_max, omega_max, force_max) == (
+        "scalar",
+        fuzzy.CH9_THETA_MAX,
+        fuzzy.CH9_OMEGA_MAX,
+        fuzzy.CH9_FORCE_MAX,
+    )
+    params = dict(PARAMS) | {
+        "flc": fuzzy.as_tree(fuzzy.ch9_params(theta_max, omega_max, force_max))
+    }
+    return Experiment(
+        name=name,
+        description="Cart-pendulum balanced by a Mamdani FLC without (C1) and with RFPT G1, "
+        f"as printed (C2) and with K = +1e5 (C3), ch. 9.3 (G1 form: {form})",
+        plant=PLANT,
+        params=params,
+        settings=SETTINGS,
+        controllers={
+            "C1": lambda: flc_controller(),
+            "C2": lambda: flc_controller(transform=transform()),
+            "C3": lambda: flc_controller(transform=transform(), key="G1s"),
+        },
+        initial_state=initial_state,
+        error_fn=error_fn,
+        error_names=("theta", "xc"),
+        claims=CLAIMS,
+        labels=LABELS,
+        cases=CASES,
+        figures=("tracking", "response", "control"),
+        extra_metrics=flc_metrics,
+        extend=plot_angles if default else None,
+        readings=READINGS if default else (),
+    )
+
+
+EXPERIMENT = make_experiment()
+#: reading ``vector-form``: G1 in the vector form of ch. 7.2
+EXPERIMENT_VECTOR = make_experiment("vector", name="ch9-flc-pendulum-vector")
+#: readings of the FLC's universes (drawn only, Figs. 9.1-9.3): each scaled by 1/2 and 2
+EXPERIMENT_F_HALF = make_experiment(force_max=fuzzy.CH9_FORCE_MAX / 2, name="ch9-flc-F-half")
+EXPERIMENT_F_DOUBLE = make_experiment(force_max=fuzzy.CH9_FORCE_MAX * 2, name="ch9-flc-F-double")
+EXPERIMENT_INPUTS_HALF = make_experiment(
+    theta_max=fuzzy.CH9_THETA_MAX / 2, omega_max=fuzzy.CH9_OMEGA_MAX / 2, name="ch9-flc-in-half"
+)
+
+#: the universe readings ``scripts/readings.py`` runs (one 100 s run of every case each)
+UNIVERSE_READINGS = (
+    Reading(
+        "F-universe-half",
+        "the FLC's force universe [-15, 15] N instead of [-30, 30] N",
+        experiment="rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_F_HALF",
+    ),
+    Reading(
+        "F-universe-double",
+        "the FLC's force universe [-60, 60] N instead of [-30, 30] N",
+        experiment="rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_F_DOUBLE",
+    ),
+    Reading(
+        "input-universes-half",
+        "the FLC's theta and theta' universes [-0.3, 0.3] rad, [-1.5, 1.5] rad/s",
+        experiment="rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_INPUTS_HALF",
+    ),
 )

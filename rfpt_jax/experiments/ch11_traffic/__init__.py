@@ -52,7 +52,15 @@ import numpy as np
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
-from rfpt_jax.experiments.base import Case, Claim, Experiment, Settings, claim_metric, run_loop
+from rfpt_jax.experiments.base import (
+    Case,
+    Claim,
+    Experiment,
+    Reading,
+    Settings,
+    claim_metric,
+    run_loop,
+)
 from rfpt_jax.experiments.ch11_traffic import figures as tf
 from rfpt_jax.experiments.ch11_traffic import stationary as ts
 from rfpt_jax.experiments.ch11_traffic.matrix import (
@@ -915,8 +923,21 @@ __all__ = [
 
 # `rfpt run ch11-traffic` adds the chapter analysis (stationary map, stability, fits, the case
 # matrix and its figures); the A sweep and the x1.2-road reading stay in scripts/ch11_traffic.py
+#: readings of ch. 11.2's approximate parameters ("the not enumerated parameters' values are
+#: also increased by 20%"; by default that includes the road-sign speeds v0, v4, v5): the
+#: model with the true road-sign speeds (they are posted, so known to the controller)
+READINGS = (
+    Reading(
+        "road-sign-speeds-known",
+        "the approximate model keeps the true boundary speeds v0 = v4 = v5 = 114 km/h (every "
+        "other parameter but L and lanes x1.2)",
+        overrides={"model.v0": 114.0, "model.v4": 114.0, "model.v5": 114.0},
+    ),
+)
+
 EXPERIMENT = dataclasses.replace(
     EXPERIMENT,
     time_unit="h",
     extend=functools.partial(extend_outputs, sweep=False, plant_scaled=False),
+    readings=READINGS,
 )

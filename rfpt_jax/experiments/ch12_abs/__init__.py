@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from rfpt_jax.experiments.base import Settings
+from rfpt_jax.experiments.base import Reading, Settings
 from rfpt_jax.experiments.ch12_abs import figures, runs
 from rfpt_jax.experiments.ch12_abs.cases import (
     BASE,
@@ -63,7 +63,18 @@ def extend(out_dir, summary: dict[str, Any], params: Mapping[str, Any], settings
     return summary
 
 
-EXPERIMENT = dataclasses.replace(BASE, extend=extend)
+#: readings of the rule's open points (ch. 12.2): its threshold on the wheel's angular jerk
+#: (``Dw_max = 100 rad/s^3`` as printed) and the gain of its second branch (``Lambda = 500/s``);
+#: the start-up (``abs.apply_on_start``) and J (``ex2-realistic-J``) are cases already
+READINGS = (
+    Reading(
+        "Dw_max-50",
+        "the rule's jerk Dw_max = 50 rad/s^3 instead of 100",
+        overrides={"abs.Dw_max": 50.0},
+    ),
+)
+
+EXPERIMENT = dataclasses.replace(BASE, extend=extend, readings=READINGS)
 
 __all__ = [
     "CASES",

@@ -1,0 +1,157 @@
+"""The heavier readings of the thesis's open choices, for the claims ledger's ``--readings``.
+
+    python scripts/readings.py --out DIR [READING ...]
+
+Writes ``DIR/readings.json``: one entry per (reading, claim) with the claim's index in its
+experiment, the measured value and whether the claim holds under that reading; then
+``python scripts/reproduce_thesis.py --out L --readings DIR/readings.json`` lists them among
+each claim's ``readings_tried``.  The readings run here:
+
+* ``scilab-integrator`` (ch5-fhn, ch5-fhn-noise): the thesis ran Scilab's adaptive solver with
+  atol 1e-2 and rtol 1e-3 (its numbers include that integrator's error); here
+  :class:`rfpt_jax.loop.Adaptive` (Tsit5, the same tolerances, one solve per cycle);
+* ch. 9's FLC universes (``rfpt_jax.experiments.ch9_flc_pendulum.UNIVERSE_READINGS``), each a
+  full 100 s run of every case.
+
+Naming readings runs only those.  Bad input exits with one line and code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from rfpt_jax.experiments import get
+from rfpt_jax.experiments.base import (
+    ControllerRun,
+    Experiment,
+    case_settings,
+    controller_metrics,
+    nest,
+    planned_runs,
+    run_params,
+    summary,
+)
+from rfpt_jax.experiments.ch9_flc_pendulum import UNIVERSE_READINGS
+from rfpt_jax.experiments.runner import RunError, run_experiment
+from rfpt_jax.loop import Adaptive, simulate
+from rfpt_jax.outputs import write_json
+from rfpt_jax.params import as_arrays
+
+SCILAB = Adaptive(rtol=1e-3, atol=1e-2)
+
+
+def _entries(name: str, reading: str, description: str, claims: list[dict]) -> list[dict]:
+    """Readings-file entries: each claim of ``claims`` at its index in ``name``'s claims."""
+    texts = [c.claim for c in get(name).claims]
+    return [
+        {
+            "experiment": name,
+            "claim": texts.index(c["claim"]),
+            "reading": reading,
+            "description": description,
+            "measured": c["measured"],
+            "holds": c["holds"],
+        }
+        for c in claims
+        if c["claim"] in texts
+    ]
+
+
+def adaptive_claims(exp: Experiment) -> list[dict]:
+    """``exp``'s claims with every run integrated by :data:`SCILAB` instead of fixed steps."""
+    runs = {}
+    for ctrl, case in planned_runs(exp):
+        s = case_settings(exp, exp.settings, case)
+        p = as_arrays(run_params(exp, exp.params, case))
+        controller = exp.controllers[ctrl]()
+
+        def run(p, controller=controller, s=s):
+            return simulate(
+                exp.plant, controller, p, exp.initial_state(p), dt_cycle=s.dt_cycle,
+                n_cycles=s.n_cycles, error_fn=exp.error_fn, integrator=SCILAB, window=s.window,
+                save_every=s.save_every,
+            )  # fmt: skip
+
+        result = jax.block_until_ready(jax.jit(run)(p))
+        runs[(ctrl, case)] = ControllerRun(result, controller_metrics(exp, result, s), 0.0, 0.0)
+    return summary(exp, nest(exp, runs), exp.settings)["claims"]
+
+
+def scilab(name: str) -> Callable[[Path], list[dict]]:
+    def go(out: Path) -> list[dict]:
+        return _entries(
+            name,
+            "scilab-integrator",
+            "Scilab-like adaptive integration (Tsit5, atol 1e-2, rtol 1e-3) instead of fixed steps",
+            adaptive_claims(get(name)),
+        )
+
+    return go
+
+
+def variant(name: str, reading) -> Callable[[Path], list[dict]]:
+    def go(out: Path) -> list[dict]:
+        summ = run_experiment(
+            reading.experiment, out=out / f"{name}@{reading.name}", trajectories=False,
+            force=True, log=None,
+        )  # fmt: skip
+        return _entries(name, reading.name, reading.description, summ["claims"])
+
+    return go
+
+
+READINGS: dict[str, Callable[[Path], list[dict]]] = {
+    "ch5-fhn:scilab-integrator": scilab("ch5-fhn"),
+    "ch5-fhn-noise:scilab-integrator": scilab("ch5-fhn-noise"),
+    **{f"ch9-flc-pendulum:{r.name}": variant("ch9-flc-pendulum", r) for r in UNIVERSE_READINGS},
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("readings", nargs="*", help=f"any of: {', '.join(READINGS)}")
+    args = ap.parse_args(argv)
+    unknown = [r for r in args.readings if r not in READINGS]
+    if unknown:
+        print(f"error: unknown reading {', '.join(unknown)}; known: {', '.join(READINGS)}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".probe").write_text("")
+        (out / ".probe").unlink()
+    except OSError as e:
+        print(f"error: --out {out}: not a writable directory ({e.strerror})", file=sys.stderr)
+        return 2
+    entries: list[dict[str, Any]] = []
+    times = {}
+    for key in args.readings or READINGS:
+        t0 = time.perf_counter()
+        try:
+            got = READINGS[key](out / "runs")
+        except RunError as e:
+            print(f"error: {key}: {e}", file=sys.stderr)
+            return 2
+        times[key] = time.perf_counter() - t0
+        print(f"{key}: {len(got)} claims in {times[key]:.0f} s")
+        for g in got:
+            print(f"  [{'holds' if g['holds'] else 'MISS '}] #{g['claim']}: {g['measured']}")
+        entries += got
+    write_json(out / "readings.json", entries)
+    (out / "times.json").write_text(json.dumps(times, indent=2))
+    print(f"wrote {out / 'readings.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
