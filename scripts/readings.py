@@ -10,6 +10,10 @@ each claim's ``readings_tried``.  The readings run here:
 * ``scilab-integrator`` (ch5-fhn, ch5-fhn-noise): the thesis ran Scilab's adaptive solver with
   atol 1e-2 and rtol 1e-3 (its numbers include that integrator's error); here
   :class:`rfpt_jax.loop.Adaptive` (Tsit5, the same tolerances, one solve per cycle);
+* ``noise-sigma-sweep`` (ch5-fhn-noise): ``sweeps/ch5-fhn-noise-sigma.toml`` through
+  :func:`rfpt_jax.run_sweep`, C2 over the open noise amplitude sigma; the claims that compare
+  the noise and filter cases by RMS or peak (#1, #5, #6) at each sigma, one reading per sigma
+  (``noise-sigma-sweep-1e-06`` is the default's point: it must give the default's numbers);
 * ch. 9's FLC universes (``rfpt_jax.experiments.ch9_flc_pendulum.UNIVERSE_READINGS``), each a
   full 100 s run of every case.
 
@@ -27,7 +31,9 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import xarray as xr
 
+from rfpt_jax import run_sweep
 from rfpt_jax.experiments import get
 from rfpt_jax.experiments.base import (
     ControllerRun,
@@ -46,6 +52,8 @@ from rfpt_jax.outputs import write_json
 from rfpt_jax.params import as_arrays
 
 SCILAB = Adaptive(rtol=1e-3, atol=1e-2)
+ROOT = Path(__file__).resolve().parents[1]
+SIGMA_SWEEP = ROOT / "sweeps" / "ch5-fhn-noise-sigma.toml"
 
 
 def _entries(name: str, reading: str, description: str, claims: list[dict]) -> list[dict]:
@@ -108,7 +116,43 @@ def variant(name: str, reading) -> Callable[[Path], list[dict]]:
     return go
 
 
+def sigma_sweep(out: Path) -> list[dict]:
+    """ch5-fhn-noise's claims #1, #5, #6 at each sigma of :data:`SIGMA_SWEEP`."""
+    plan = run_sweep(SIGMA_SWEEP, out / "ch5-fhn-noise-sigma", force=True)
+    ds = xr.open_zarr(plan.store)
+
+    def at(var, sigma, noise, beta):
+        v = ds[var].sel({"sensing.noise_std": sigma, "sensing.noise": noise, "sensing.beta": beta})
+        return float(v) if not bool(ds["diverged"].sel(
+            {"sensing.noise_std": sigma, "sensing.noise": noise, "sensing.beta": beta}
+        )) else float("inf")  # fmt: skip
+
+    entries = []
+    for sigma in ds["sensing.noise_std"].values:
+        sigma = float(sigma)
+        r_none, r_f2, r_f1 = (at("rms_e1", sigma, 1.0, b) for b in (0.0, 0.5, 0.9))
+        values = {
+            1: (at("max_abs_e1", sigma, 1.0, 0.0) / at("max_abs_e1", sigma, 0.0, 0.0), "> 10"),
+            5: (r_f1 / min(r_none, r_f2), "< 1"),
+            6: (r_f1 / r_f2, "< 0.5"),
+        }
+        for k, (v, rule) in values.items():
+            limit = float(rule.split()[1])
+            entries.append(
+                {
+                    "experiment": "ch5-fhn-noise",
+                    "claim": k,
+                    "reading": f"noise-sigma-sweep-{sigma:.0e}",
+                    "description": f"sensor noise sigma = {sigma:.0e} (sigma sweep)",
+                    "measured": v,
+                    "holds": bool(v > limit if rule[0] == ">" else v < limit),
+                }
+            )
+    return entries
+
+
 READINGS: dict[str, Callable[[Path], list[dict]]] = {
+    "ch5-fhn-noise:noise-sigma-sweep": sigma_sweep,
     "ch5-fhn:scilab-integrator": scilab("ch5-fhn"),
     "ch5-fhn-noise:scilab-integrator": scilab("ch5-fhn-noise"),
     **{f"ch9-flc-pendulum:{r.name}": variant("ch9-flc-pendulum", r) for r in UNIVERSE_READINGS},

@@ -1,7 +1,7 @@
 """The thesis claims ledger: every registered experiment at thesis horizons, with its readings.
 
     python scripts/reproduce_thesis.py --out DIR [--docs docs/claims.md]
-        [--readings DIR2/readings.json] [--before docs/claims-before.json] [EXPERIMENT ...]
+        [--readings DIR2/readings.json ...] [--before docs/claims-before.json] [EXPERIMENT ...]
 
 Each experiment runs as ``rfpt run EXPERIMENT`` would (its defaults, then each of its
 ``Experiment.readings``) into ``DIR/runs/``; ``DIR/claims.json`` gets one record per claim
@@ -9,8 +9,9 @@ Each experiment runs as ``rfpt run EXPERIMENT`` would (its defaults, then each o
 ``readings_tried``; see :mod:`rfpt_jax.experiments.ledger`), and ``--docs`` the generated
 markdown (``-`` skips it).  ``--readings`` feeds in the heavier readings of
 ``scripts/readings.py``; ``--before`` is a per-claim list of an earlier ledger (its counts are
-shown beside today's).  Naming experiments limits the ledger to them (then ``--docs`` defaults
-to ``-``).  Bad input exits with one line and code 2.
+shown beside today's); ``--from DIR0/claims.json`` renders an earlier run's records again
+(into ``--out`` and ``--docs``) without running anything.  Naming experiments limits the
+ledger to them (then ``--docs`` defaults to ``-``).  Bad input exits with one line and code 2.
 """
 
 from __future__ import annotations
@@ -51,12 +52,41 @@ def before_counts(path: Path) -> dict[str, int]:
     return data["counts"] if isinstance(data, dict) and "counts" in data else counts(data)
 
 
+def earlier(path: Path) -> tuple[list[dict], dict[str, float], float]:
+    """The records of an earlier run (its ``claims.json``), with its times if its
+    ``ledger.json`` is beside it."""
+    try:
+        records = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise LedgerError(f"--from {path}: not a readable JSON file ({e})") from None
+    if not isinstance(records, list) or not all(
+        isinstance(r, dict) and "verdict" in r for r in records
+    ):
+        raise LedgerError(f"--from {path}: not a claims.json (a list of ledger records)")
+    try:
+        meta = json.loads((path.parent / "ledger.json").read_text())
+    except (OSError, ValueError):
+        meta = {}
+    return records, meta.get("times_s") or {}, float(meta.get("total_s") or 0.0)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="directory for claims.json and the runs")
     ap.add_argument("--docs", default=None, help="markdown to write (default docs/claims.md)")
-    ap.add_argument("--readings", default=None, help="readings.json of scripts/readings.py")
+    ap.add_argument(
+        "--readings",
+        action="append",
+        default=[],
+        help="a readings.json of scripts/readings.py (repeatable)",
+    )
     ap.add_argument("--before", default=None, help="an earlier ledger's per-claim list")
+    ap.add_argument(
+        "--from",
+        dest="from_",
+        default=None,
+        help="render --docs from an earlier run's claims.json instead of running",
+    )
     ap.add_argument("experiments", nargs="*")
     args = ap.parse_args(argv)
     try:
@@ -72,14 +102,17 @@ def main(argv: list[str] | None = None) -> int:
         _writable(out, "--out")
         if docs != "-":
             _writable(Path(docs).parent, "--docs")
-        fed = load_readings(args.readings) if args.readings else []
+        fed = [r for path in args.readings for r in load_readings(path)]
         before = before_counts(Path(args.before)) if args.before else None
         t0 = time.perf_counter()
-        records, times = run_ledger(chosen, out, fed)
+        if args.from_:
+            records, times, total = earlier(Path(args.from_))
+        else:
+            records, times = run_ledger(chosen, out, fed)
+            total = time.perf_counter() - t0
     except (LedgerError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    total = time.perf_counter() - t0
     write_json(out / "claims.json", records)
     write_json(
         out / "ledger.json",

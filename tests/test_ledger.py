@@ -20,7 +20,9 @@ from rfpt_jax.experiments.ledger import (
     claim_record,
     counts,
     experiment_records,
+    fallback_reading,
     load_readings,
+    reading_changes,
     render_markdown,
 )
 
@@ -164,3 +166,45 @@ def test_script_bad_input(tmp_path, capsys):
     assert main(["--out", str(blocker / "sub"), "ch5-chua"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--out" in err and "writable" in err
+
+
+def test_fallback_reading_only_for_bare_misses():
+    duffing = get("ch6-duffing")
+    default = [{"claim": c.claim, "holds": i != 1} for i, c in enumerate(duffing.claims)]
+    r = fallback_reading(duffing, default, [], "ch6-duffing")
+    assert r.claims == (1,) and r.settings == {"substeps": 4 * duffing.settings.substeps}
+    fed = [{"experiment": "ch6-duffing", "claim": 1}]
+    assert fallback_reading(duffing, default, fed, "ch6-duffing") is None
+    fhn = get("ch5-fhn")  # its substeps-8 reading bears on every claim
+    default = [{"claim": c.claim, "holds": False} for c in fhn.claims]
+    assert fallback_reading(fhn, default, [], "ch5-fhn") is None
+
+
+def test_reading_changes_ranks_flips_first():
+    recs = [
+        claim_record("x", 0, "a", 1.0, False, [{"reading": "r1", "measured": 0.1, "holds": True}]),
+        claim_record("x", 1, "b", 1.0, True, [{"reading": "r2", "measured": 1e3, "holds": True}]),
+        claim_record(
+            "x", 2, "c", 1.0, False, [{"reading": "r2", "measured": None, "holds": False}]
+        ),
+    ]
+    rows = reading_changes(recs)
+    assert [r["reading"] for r in rows] == ["r1", "r2"]
+    assert rows[0]["made_hold"] == 1 and rows[0]["max_decades"] == pytest.approx(1.0)
+    assert rows[1]["made_hold"] == 0 and rows[1]["max_decades"] == pytest.approx(3.0)
+    assert rows[1]["claims"] == 2
+    assert "The readings that changed the most" in render_markdown(recs)
+
+
+def test_script_renders_an_earlier_run(tmp_path, capsys):
+    recs = [claim_record("ch5-fhn", 0, "a claim", 0.5, True)]
+    (tmp_path / "claims.json").write_text(json.dumps(recs))
+    docs = tmp_path / "claims.md"
+    main = _script().main
+    assert main(["--out", str(tmp_path / "o"), "--from", str(tmp_path / "claims.json"),
+                 "--docs", str(docs)]) == 0  # fmt: skip
+    assert "a claim" in docs.read_text()
+    assert json.loads((tmp_path / "o" / "claims.json").read_text()) == recs
+    (tmp_path / "bad.json").write_text("{")
+    assert main(["--out", str(tmp_path / "o"), "--from", str(tmp_path / "bad.json")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -147,6 +147,9 @@ CLAIMS = (
         "steady state [window] (ratio C2/C1; holds if 1/6 <= ratio <= 2/3)",
         lambda m: _ratio(m, "rms_e1", "clean"),
         lambda v, m: 1 / 6 <= v <= 2 / 3,
+        miss="after 5 s the two driven neurons are nearly synchronous even without control "
+        "(RMS 1.5e-3, docs/ch5-fhn.md), C1 reaches 1.0e-3 and C2 stays at 1.4e-3, so 'one "
+        "third' is a transient result (claim 2 holds at 0.36), under every integration tried.",
     ),
     Claim(
         "with disturbance, RFPT (C2) cuts the RMS of x1-y1 to about one third of PD (C1), "
@@ -173,6 +176,9 @@ CLAIMS = (
         "than with C1 (Fig. 5.2): ratio of RMS response errors C2/C1 (holds if < 0.1)",
         lambda m: _ratio(m, "rms_response_error", "clean"),
         lambda v, m: v < 0.1,
+        miss="C2's response error is 0.31 of C1's, the same with 8 substeps and with the "
+        "Scilab-like integrator, so the miss is not the integration's; 'almost one line' is read "
+        "off Fig. 5.2 by eye and the 0.1 threshold is this project's.",
     ),
     Claim(
         "with disturbance C2 still achieves better response tracking than C1 (Fig. 5.2): ratio "
@@ -306,6 +312,10 @@ CLAIMS_NOISE = (
             _rms(m, "C2", "F1", "rms_response_error") / _rms(m, "C2", "clean", "rms_response_error")
         ),
         lambda v, m: v <= 1.5,
+        miss="F1 (beta 0.9) filters every differenced signal here, the observed y1'' that G2 "
+        "sees included, which lags the true one by about beta/(1-beta) = 9 cycles; G2 then "
+        "deforms against a stale response and the true response error is 91x the clean run's "
+        "under every reading tried (what the thesis filtered is not stated).",
     ),
     Claim(
         "under noise F1 is the best choice: RMS x1-y1 with noise+F1 over the better of noise "

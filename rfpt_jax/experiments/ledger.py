@@ -12,7 +12,9 @@ claim:
 * ``reproduces_under_reading``: it misses under the defaults and holds under some reading;
   the ledger *reports* that reading, it does not adopt it as the default;
 * ``does_not_reproduce``: it holds under no reading tried.  Such a record must list at least
-  one reading tried with its number (:class:`LedgerError` otherwise).
+  one reading tried with its number (:class:`LedgerError` otherwise).  A miss that no declared
+  or fed reading bears on gets the fallback reading of :func:`fallback_reading` (a finer
+  integration), so the ledger always has a number to show for it.
 
 Claims are numbered by their order in a default run's ``summary.json`` (which is
 ``Experiment.claims`` first, then the claims an ``extend`` step adds: ch. 11's case matrix,
@@ -294,6 +296,38 @@ def _sets(reading: Reading) -> list[str]:
     return sets + [f"sim.{k}={float(v)!r}" for k, v in reading.settings.items()]
 
 
+#: how many times finer the fallback reading integrates (:func:`fallback_reading`)
+FALLBACK_SUBSTEPS = 4
+
+
+def fallback_reading(
+    exp: Experiment,
+    default: Sequence[Mapping[str, Any]],
+    fed: Sequence[Mapping[str, Any]],
+    name: str,
+) -> Reading | None:
+    """The reading run for the misses no declared or fed reading bears on, ``None`` if none.
+
+    It integrates ``FALLBACK_SUBSTEPS`` times finer (the thesis's integrators and tolerances
+    differ from the fixed steps here): a miss that is an integration artefact holds under it.
+    It is no substitute for a reading of the claim's own open choices; ``docs/claims.md``
+    names it like any other reading.
+    """
+    covered = {i for r in exp.readings for i in (r.claims or range(len(default)))}
+    covered |= {int(r["claim"]) for r in fed if r["experiment"] == name}
+    bare = tuple(i for i, c in enumerate(default) if not c["holds"] and i not in covered)
+    if not bare:
+        return None
+    substeps = FALLBACK_SUBSTEPS * exp.settings.substeps
+    return Reading(
+        f"substeps-x{FALLBACK_SUBSTEPS}",
+        f"{substeps} fixed Tsit5 substeps per cycle instead of {exp.settings.substeps} "
+        "(the ledger's fallback for a miss no reading of its own bears on)",
+        settings={"substeps": substeps},
+        claims=bare,
+    )
+
+
 def run_ledger(
     names: Sequence[str],
     out: Path,
@@ -311,7 +345,11 @@ def run_ledger(
             name, out=out / "runs" / name, trajectories=False, force=True, log=None
         )
         readings = {}
-        for r in exp.readings:
+        todo = list(exp.readings)
+        fallback = fallback_reading(exp, summ["claims"], fed, name)
+        if fallback is not None:
+            todo.append(fallback)
+        for r in todo:
             rs = run_experiment(
                 r.experiment or name,
                 sets=_sets(r),
@@ -334,6 +372,34 @@ def counts(records: Iterable[Mapping[str, Any]]) -> dict[str, int]:
     """The number of records per verdict (every verdict, zeros included)."""
     c = Counter(r["verdict"] for r in records)
     return {v: c.get(v, 0) for v in VERDICTS}
+
+
+def reading_changes(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per (experiment, reading): how many claims it turns from a miss into a hold (``made_hold``)
+    or from a hold into a miss (``made_miss``), and the largest change of a measured value in
+    decades (``max_decades``, over the claims where both numbers are finite and non-zero).
+    Sorted by ``made_hold + made_miss``, then ``max_decades``, largest first."""
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in records:
+        d = r["default_measured"]
+        for t in r["readings_tried"]:
+            key = (r["experiment"], t["reading"])
+            row = out.setdefault(
+                key,
+                {"experiment": key[0], "reading": key[1], "made_hold": 0, "made_miss": 0,
+                 "max_decades": 0.0, "claims": 0},
+            )  # fmt: skip
+            row["claims"] += 1
+            row["made_hold"] += bool(t["holds"] and not r["default_holds"])
+            row["made_miss"] += bool(r["default_holds"] and not t["holds"])
+            m = t["measured"]
+            if d and m:  # finite (None otherwise) and non-zero
+                row["max_decades"] = max(row["max_decades"], abs(math.log10(abs(m) / abs(d))))
+    return sorted(
+        out.values(),
+        key=lambda x: (x["made_hold"] + x["made_miss"], x["max_decades"]),
+        reverse=True,
+    )
 
 
 # ------------------------------------------------------------------------------ markdown
@@ -372,7 +438,9 @@ def render_markdown(
         "the defaults, holds under a named reading of an open choice: the reading is "
         "*reported, not adopted as the default*); **does not reproduce** (holds under no "
         "reading tried; every such claim lists the readings tried with their numbers and one "
-        "sentence on why it misses).",
+        "sentence on why it misses).  A miss that no reading of its own bears on is run "
+        f"once more with {FALLBACK_SUBSTEPS}x finer integration (`substeps-x{FALLBACK_SUBSTEPS}`), "
+        "so that it has a reading with a number.",
         "",
         "## Counts",
         "",
@@ -389,6 +457,21 @@ def render_markdown(
             "so it counts as does_not_reproduce), classified with the same misprint rule.",
             "",
         ]
+    changes = reading_changes(records)[:5]
+    if changes:
+        lines += [
+            "## The readings that changed the most",
+            "",
+            "| experiment | reading | misses made holds | holds made misses | largest change "
+            "(decades) |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {c['experiment']} | {c['reading']} | {c['made_hold']} | {c['made_miss']} | "
+            f"{c['max_decades']:.2f} |"
+            for c in changes
+        ]
+        lines.append("")
     lines += [
         "## Misprints",
         "",
