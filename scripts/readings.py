@@ -14,10 +14,15 @@ each claim's ``readings_tried``.  The readings run here:
   :func:`rfpt_jax.run_sweep`, C2 over the open noise amplitude sigma; the claims that compare
   the noise and filter cases by RMS or peak (#1, #5, #6) at each sigma, one reading per sigma
   (``noise-sigma-sweep-1e-06`` is the default's point: it must give the default's numbers);
-* ch. 9's FLC universes (``rfpt_jax.experiments.ch9_flc_pendulum.UNIVERSE_READINGS``), each a
+* ``error-at-sampling-instants`` (ch11-traffic): the case claims (C1's sign share, C2's bias,
+  the x10 ratios) on the error at the sampling instants instead of every integrator substep;
+* ch. 9's FLC universes and the response G1 sees
+  (``rfpt_jax.experiments.ch9_flc_pendulum.SCRIPT_READINGS``), each a
   full 100 s run of every case.
 
-Naming readings runs only those.  Bad input exits with one line and code 2.
+Naming readings runs only those; a declared reading of any experiment (``EXPERIMENT:READING``,
+``Experiment.readings``) can be named too, to run it ahead of the ledger, which then does not
+run it again.  Bad input exits with one line and code 2.
 """
 
 from __future__ import annotations
@@ -33,8 +38,9 @@ from typing import Any
 import jax
 import xarray as xr
 
+import rfpt_jax.experiments.ch11_traffic as traffic
 from rfpt_jax import run_sweep
-from rfpt_jax.experiments import get
+from rfpt_jax.experiments import Reading, get, names
 from rfpt_jax.experiments.base import (
     ControllerRun,
     Experiment,
@@ -45,7 +51,8 @@ from rfpt_jax.experiments.base import (
     run_params,
     summary,
 )
-from rfpt_jax.experiments.ch9_flc_pendulum import UNIVERSE_READINGS
+from rfpt_jax.experiments.ch9_flc_pendulum import SCRIPT_READINGS
+from rfpt_jax.experiments.ledger import reading_sets
 from rfpt_jax.experiments.runner import RunError, run_experiment
 from rfpt_jax.loop import Adaptive, simulate
 from rfpt_jax.outputs import write_json
@@ -56,9 +63,13 @@ ROOT = Path(__file__).resolve().parents[1]
 SIGMA_SWEEP = ROOT / "sweeps" / "ch5-fhn-noise-sigma.toml"
 
 
-def _entries(name: str, reading: str, description: str, claims: list[dict]) -> list[dict]:
-    """Readings-file entries: each claim of ``claims`` at its index in ``name``'s claims."""
-    texts = [c.claim for c in get(name).claims]
+def _entries(
+    name: str, reading: str, description: str, claims: list[dict], texts: list[str] | None = None
+) -> list[dict]:
+    """Readings-file entries: each claim of ``claims`` at its index in ``texts`` (default:
+    ``name``'s ``Experiment.claims``; a default run's ``summary["claims"]`` where an ``extend``
+    step adds claims)."""
+    texts = [c.claim for c in get(name).claims] if texts is None else texts
     return [
         {
             "experiment": name,
@@ -105,13 +116,19 @@ def scilab(name: str) -> Callable[[Path], list[dict]]:
     return go
 
 
-def variant(name: str, reading) -> Callable[[Path], list[dict]]:
+def variant(name: str, reading: Reading) -> Callable[[Path], list[dict]]:
+    """A declared reading of ``name`` (overrides, settings or a variant experiment), run as the
+    ledger would run it; its claims are indexed by ``name``'s ``Experiment.claims`` for a
+    variant experiment and by the run's own claims (an ``extend`` step's included) otherwise."""
+
     def go(out: Path) -> list[dict]:
         summ = run_experiment(
-            reading.experiment, out=out / f"{name}@{reading.name}", trajectories=False,
-            force=True, log=None,
+            reading.experiment or name, sets=reading_sets(reading),
+            out=out / f"{name}@{reading.name}", trajectories=False, force=True, log=None,
         )  # fmt: skip
-        return _entries(name, reading.name, reading.description, summ["claims"])
+        texts = None if reading.experiment else [c["claim"] for c in summ["claims"]]
+        got = _entries(name, reading.name, reading.description, summ["claims"], texts)
+        return [g for g in got if not reading.claims or g["claim"] in reading.claims]
 
     return go
 
@@ -151,12 +168,38 @@ def sigma_sweep(out: Path) -> list[dict]:
     return entries
 
 
+def traffic_sampled(out: Path) -> list[dict]:
+    """ch. 11.2's case claims with the error taken at the sampling instants (what a loop
+    detector read once per cycle reports) instead of at every integrator substep."""
+    summ = run_experiment(
+        "ch11-traffic", out=out / "ch11-traffic", trajectories=False, force=True, log=None
+    )
+    texts = [c["claim"] for c in summ["claims"]]
+    claims = [c for c in traffic.case_claims(summ["cases"], key="sampled")
+              if c.get("thesis_claim") is not False]  # fmt: skip
+    return _entries(
+        "ch11-traffic",
+        "error-at-sampling-instants",
+        "the error's sign share, bias and RMS at the sampling instants instead of every substep",
+        claims,
+        texts,
+    )
+
+
+#: the readings run when none is named (each experiment's declared readings can be named too,
+#: ``EXPERIMENT:READING``, to run them ahead of the ledger)
 READINGS: dict[str, Callable[[Path], list[dict]]] = {
+    "ch11-traffic:error-at-sampling-instants": traffic_sampled,
     "ch5-fhn-noise:noise-sigma-sweep": sigma_sweep,
     "ch5-fhn:scilab-integrator": scilab("ch5-fhn"),
     "ch5-fhn-noise:scilab-integrator": scilab("ch5-fhn-noise"),
-    **{f"ch9-flc-pendulum:{r.name}": variant("ch9-flc-pendulum", r) for r in UNIVERSE_READINGS},
+    **{f"ch9-flc-pendulum:{r.name}": variant("ch9-flc-pendulum", r) for r in SCRIPT_READINGS},
 }
+
+
+def declared() -> dict[str, Callable[[Path], list[dict]]]:
+    """Every registered experiment's declared readings, as ``EXPERIMENT:READING``."""
+    return {f"{n}:{r.name}": variant(n, r) for n in names() for r in get(n).readings}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -164,9 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("readings", nargs="*", help=f"any of: {', '.join(READINGS)}")
     args = ap.parse_args(argv)
-    unknown = [r for r in args.readings if r not in READINGS]
+    known = READINGS | declared()
+    unknown = [r for r in args.readings if r not in known]
     if unknown:
-        print(f"error: unknown reading {', '.join(unknown)}; known: {', '.join(READINGS)}",
+        print(f"error: unknown reading {', '.join(unknown)}; known: {', '.join(known)}",
               file=sys.stderr)  # fmt: skip
         return 2
     out = Path(args.out)
@@ -182,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     for key in args.readings or READINGS:
         t0 = time.perf_counter()
         try:
-            got = READINGS[key](out / "runs")
+            got = known[key](out / "runs")
         except RunError as e:
             print(f"error: {key}: {e}", file=sys.stderr)
             return 2

@@ -67,3 +67,54 @@ def test_summary_schema(runs):
     nested = base.nest(exp, {k: v for k, v in runs.items()})
     s = base.summary(exp, nested, dataclasses.replace(exp.settings, horizon=4.0))
     assert "balancing_time_s" in s["controllers"]["C1"]["cases"]["nominal"]
+
+
+def test_g1_form_is_a_named_choice(runs):
+    """``make_experiment(form=...)``: the default is the scalar (4.6); the vector form of ch. 7.2
+    differs from it only by ``2 B sigma(A|h|) u`` for ``h < 0``, so C3 balances at nearly the
+    same time but not along the identical path; an unknown form is refused."""
+    assert ch9.EXPERIMENT.readings and {r.name for r in ch9.EXPERIMENT.readings} >= {
+        "K-sign-flipped",
+        "vector-form",
+    }
+    vec = get("rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_VECTOR")
+    assert vec.controllers["C3"]().rfpt_key == "G1s" and vec.readings == ()
+    s = dataclasses.replace(vec.settings, horizon=4.0)
+    p = base.case_params(vec.params, vec.case("nominal"))
+    run = base.simulate_controller(vec, "C3", p, s)
+    a = np.asarray(runs["C3", "nominal"].result.trajectory.states)
+    b = np.asarray(run.result.trajectory.states)
+    assert 0.0 < np.max(np.abs(a[:, 2] - b[:, 2])) < 1e-2
+    assert run.metrics["balancing_time_s"] == pytest.approx(1.38, abs=0.05)
+    assert run.metrics["max_abs_dG"] < 0.5
+    with pytest.raises(ValueError, match="unknown G1 form"):
+        ch9.make_experiment("matrix")
+
+
+def test_universe_reading_scales_the_flc():
+    half = get("rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_F_HALF")
+    out = np.asarray(half.params["flc"]["output"])
+    assert out.min() == -15.0 and out.max() == 15.0
+    assert np.asarray(ch9.EXPERIMENT.params["flc"]["output"]).max() == 30.0
+
+
+def test_theta_response_reading(runs):
+    """``response="theta"``: G1's h from theta''.  C1 applies the FLC's force either way (the
+    model round trip is the identity), so its run is unchanged; C3's is not."""
+    th = get("rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_THETA")
+    assert th.plant is ch9.THETA_PLANT
+    s = dataclasses.replace(th.settings, horizon=4.0)
+    p = base.case_params(th.params, th.case("nominal"))
+    c1 = base.simulate_controller(th, "C1", p, s)
+    c3 = base.simulate_controller(th, "C3", p, s)
+    a = np.asarray(runs["C1", "nominal"].result.trajectory.states)
+    np.testing.assert_allclose(np.asarray(c1.result.trajectory.states), a, rtol=0, atol=1e-9)
+    b = np.asarray(runs["C3", "nominal"].result.trajectory.states)
+    assert np.max(np.abs(np.asarray(c3.result.trajectory.states)[:, 2] - b[:, 2])) > 1e-6
+    # the observed response is theta'': the model's theta'' for the applied force, round trip
+    x = np.array([0.0, 0.1, 0.2, -0.3])
+    F = 3.0
+    r = ch9.THETA_PLANT.model_acceleration(x, F, th.params["model"])
+    assert float(ch9.THETA_PLANT.inverse(0.0, x, r, th.params["model"])[0]) == pytest.approx(F)
+    with pytest.raises(ValueError, match="unknown response"):
+        ch9.make_experiment(response="phi")

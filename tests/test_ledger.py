@@ -11,7 +11,7 @@ import pytest
 
 import rfpt_jax.experiments.ch11_traffic as traffic
 import rfpt_jax.experiments.ch12_abs.runs as abs_runs
-from rfpt_jax.experiments import get, names
+from rfpt_jax.experiments import get, ledger, names
 from rfpt_jax.experiments.base import Reading
 from rfpt_jax.experiments.ledger import (
     MISPRINTS,
@@ -208,3 +208,29 @@ def test_script_renders_an_earlier_run(tmp_path, capsys):
     (tmp_path / "bad.json").write_text("{")
     assert main(["--out", str(tmp_path / "o"), "--from", str(tmp_path / "bad.json")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_run_ledger_runs_declared_readings_unless_fed(tmp_path, monkeypatch):
+    """run_ledger on a fake runner: each declared reading of ch5-fhn is run once with its
+    --set assignments, except one the readings file already holds."""
+    exp = get("ch5-fhn")
+    calls = []
+
+    def fake_run(ref, sets=(), out=None, **kw):
+        calls.append((ref, tuple(sets)))
+        held = any("plant.f1=3.0" in s for s in sets)  # the 3 Hz reading makes every claim hold
+        return {"claims": [{"claim": c.claim, "measured": 0.5, "holds": held} for c in exp.claims]}
+
+    monkeypatch.setattr(ledger, "run_experiment", fake_run)
+    fed = [{"experiment": "ch5-fhn", "claim": i, "reading": "substeps-8", "measured": 2.0,
+            "holds": False} for i in range(len(exp.claims))]  # fmt: skip
+    records, times = ledger.run_ledger(["ch5-fhn"], tmp_path, fed, log=lambda line: None)
+    ran = [c[1] for c in calls]
+    assert ran[0] == ()  # the default
+    assert ("plant.f1=3.0", "plant.f2=4.5") in ran
+    assert not any("sim.substeps" in s for sets in ran for s in sets)  # fed, not run again
+    assert len(calls) == len(exp.readings)  # the default + every declared reading but one
+    by = {r["index"]: r for r in records}
+    assert by[1]["verdict"] == "reproduces_under_reading" and by[1]["reading"] == "disturbance-3Hz"
+    assert by[0]["verdict"] == "does_not_reproduce"  # the 3 Hz reading bears on 1, 3, 5 only
+    assert [t["reading"] for t in by[0]["readings_tried"]] == ["substeps-8"]

@@ -53,30 +53,12 @@ from rfpt_jax.experiments.base import (
     run_loop,
     simulate_controller,
 )
-from rfpt_jax.experiments.ch9_flc_pendulum import DisturbedCartPendulum
+from rfpt_jax.experiments.ch9_flc_pendulum import ThetaPendulum
 from rfpt_jax.params import as_arrays
-from rfpt_jax.plants.cart_pendulum import accelerations
 from rfpt_jax.rfpt import local_contraction
 
 WEIGHTS = Path(__file__).with_name("ch10_nn_weights.json")
 LAMBDA = (1.0, 8.0)  # (lambda_x, lambda_theta)
-
-
-class ThetaPendulum(DisturbedCartPendulum):
-    """The disturbed cart-pendulum whose observed response is ``theta''`` (ch. 10)."""
-
-    def response(self, t, x, u, params):
-        th_dd = accelerations(x, u[0], params)[1] + self._disturbance(t, params)[1]
-        return jnp.reshape(th_dd, (1,))
-
-    def inverse(self, t, x, r, model):
-        """The force giving ``theta'' = r`` in the model (``cos theta != 0``)."""
-        m = model
-        xc_d, th, th_d = x[1], x[2], x[3]
-        s, c = jnp.sin(th), jnp.cos(th)
-        D = m["M"] + m["m"] * s * s
-        mu = ((m["M"] + m["m"]) * m["g"] * s - m["L"] * D * r) / c
-        return mu - m["m"] * m["L"] * th_d**2 * s + m["b"] * xc_d
 
 
 PLANT = ThetaPendulum()
@@ -189,12 +171,19 @@ CLAIMS = (
         "RMS theta C1/C2, disturbed (holds if >= 30)",
         lambda m: _rms(m, "C1", "disturbed", "rms_theta") / _rms(m, "C2", "disturbed", "rms_theta"),
         lambda v, m: v >= 30.0,
+        miss="RFPT cuts the theta'' response error 29x, but the tracking errors are set by the "
+        "network's PD-taught kinematic law (its lag on the trapezoid and the cascade's steady "
+        "offset), not by the model error RFPT removes: C1/C2 stays 1.1-1.8 under every "
+        "disturbance amplitude and form tried.",
     ),
     Claim(
         "with disturbances RFPT cuts the cart error by orders of magnitude: RMS x error "
         "C1/C2, disturbed (holds if >= 10)",
         lambda m: _rms(m, "C1", "disturbed", "rms_x") / _rms(m, "C2", "disturbed", "rms_x"),
         lambda v, m: v >= 10.0,
+        miss="the cart error is the kinematic law's lag and the cascade's 0.03 m offset, which "
+        "RFPT acting on theta'' does not remove: C1/C2 stays 1.1-1.2 under every disturbance "
+        "tried.",
     ),
     Claim(
         "without disturbances RFPT improves the angle error too: RMS theta C1/C2, clean "

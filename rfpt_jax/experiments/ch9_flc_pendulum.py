@@ -49,7 +49,12 @@ from rfpt_jax.experiments.base import (
     case_params,
     simulate_controller,
 )
-from rfpt_jax.plants.cart_pendulum import MODEL_PARAMS, TRUE_PARAMS, CartPendulum
+from rfpt_jax.plants.cart_pendulum import (
+    MODEL_PARAMS,
+    TRUE_PARAMS,
+    CartPendulum,
+    accelerations,
+)
 from rfpt_jax.rfpt import local_contraction
 
 #: the balancing band: ``|theta| < BAND_DEG`` degrees from the balancing time on
@@ -80,6 +85,32 @@ class DisturbedCartPendulum(CartPendulum):
 
 PLANT = DisturbedCartPendulum()
 
+
+class ThetaPendulum(DisturbedCartPendulum):
+    """The disturbed cart-pendulum whose observed response is ``theta''`` (ch. 10; ch. 9's
+    reading ``response-theta``)."""
+
+    def response(self, t, x, u, params):
+        th_dd = accelerations(x, u[0], params)[1] + self._disturbance(t, params)[1]
+        return jnp.reshape(th_dd, (1,))
+
+    def inverse(self, t, x, r, model):
+        """The force giving ``theta'' = r`` in the model (``cos theta != 0``)."""
+        m = model
+        xc_d, th, th_d = x[1], x[2], x[3]
+        s, c = jnp.sin(th), jnp.cos(th)
+        D = m["M"] + m["m"] * s * s
+        mu = ((m["M"] + m["m"]) * m["g"] * s - m["L"] * D * r) / c
+        return mu - m["m"] * m["L"] * th_d**2 * s + m["b"] * xc_d
+
+    def model_acceleration(self, x, F, model):
+        """``theta''`` the approximate model predicts for force ``F``, shape ``(1,)``."""
+        return jnp.reshape(accelerations(x, F, model)[1], (1,))
+
+
+#: the plant of reading ``response-theta``: G1 sees ``theta''`` instead of ``xc''``
+THETA_PLANT = ThetaPendulum()
+
 FLC = fuzzy.ch9_controller()
 
 G1 = {"A": 9e-6, "B": -1.0, "K": -1e5}
@@ -104,11 +135,19 @@ def flc_force(meas: Measurement, params: Mapping[str, Any]) -> Array:
     return FLC(fuzzy.as_params(params["flc"]), x[2], x[3])
 
 
-def flc_controller(force_fn=flc_force, transform: rfpt.Transform | None = None, key="G1"):
+def flc_controller(
+    force_fn=flc_force,
+    transform: rfpt.Transform | None = None,
+    key="G1",
+    plant: DisturbedCartPendulum | None = None,
+):
     """C1 (``transform=None``) or C2 (G1 on the force) around a force-giving soft controller.
 
-    ``r_d = phi_appr(F)`` is the desired cart acceleration (double model approximation).
+    ``r_d = phi_appr(F)`` is the desired cart acceleration (double model approximation), or
+    the desired ``theta''`` with ``plant=THETA_PLANT`` (whose response and inverse are
+    ``theta''``'s); ``plant`` must be the experiment's plant (default :data:`PLANT`).
     """
+    pl = PLANT if plant is None else plant
 
     def init(params, meas):
         return None if transform is None else transform.init((1,))
@@ -116,17 +155,17 @@ def flc_controller(force_fn=flc_force, transform: rfpt.Transform | None = None, 
     def update(state, meas, params, dt):
         F = jnp.reshape(force_fn(meas, params), (1,))
         model = params["model"]
-        r_d = PLANT.model_acceleration(meas.x, F[0], model)
-        u_appr = PLANT.inverse(meas.t, meas.x, r_d, model)
+        r_d = pl.model_acceleration(meas.x, F[0], model)
+        u_appr = pl.inverse(meas.t, meas.x, r_d, model)
         if transform is None:
             return ControlInfo(u=u_appr, r_d=r_d, r=r_d), state
-        h = PLANT.inverse(meas.t, meas.x, meas.r_obs, model)
+        h = pl.inverse(meas.t, meas.x, meas.r_obs, model)
         g = params["rfpt"][key]
         u, state = transform.update(state, u_appr, h, g)
 
         def h_of(v):
-            r_true = PLANT.response(meas.t, plant_state(meas), v, params["plant"])
-            return PLANT.inverse(meas.t, meas.x, r_true, model)
+            r_true = pl.response(meas.t, plant_state(meas), v, params["plant"])
+            return pl.inverse(meas.t, meas.x, r_true, model)
 
         dG = local_contraction(lambda v: transform.step(v, u_appr, h_of(v), g), u)
         return ControlInfo(u=u, r_d=r_d, r=r_d, dG=dG, gap=transform.gap(u, g)), state
@@ -186,25 +225,41 @@ def _ratio(m, case, c="C2"):
     return _bt(m, "C1", case) / _bt(m, c, case)
 
 
+#: why the 15-degree speed-up claims miss over the thesis's 100 s (docs/ch9-flc-pendulum.md)
+_NO_BALANCE = (
+    "over the thesis's 100 s neither C1 nor {c} stays within 1 deg: the FLC has no cart "
+    "feedback, the cart drifts (1e3 m) and the pendulum leans ({c}: 1.5 deg, 10.5 deg with "
+    "noise, at 100 s) while C1 falls at about 60 s, so no balancing-time ratio exists"
+)
+_EXPANDS = (
+    "G1 as printed (B K > 0) expands (|G'| ~ 1.7) and drives the force to the false fixed "
+    "point u = -K within a second; "
+)
+
+
 def _claims(c: str, what: str) -> tuple[Claim, ...]:
+    why = (_EXPANDS if c == "C2" else "") + _NO_BALANCE.format(c="C3") + "."
     return (
         Claim(
             f"15 deg, no noise: {what} balances about twice as fast as C1 (Fig. 9.7): "
             f"balancing-time ratio C1/{c} (inf: C1 never balances; 0: {c} never; holds if >= 1.5)",
             lambda m: _ratio(m, "nominal", c),
             lambda v, m: v >= 1.5,
+            miss=why,
         ),
         Claim(
             f"15 deg with the sinusoidal noise: {what} balances about twice as fast as C1 "
             f"(Fig. 9.9): balancing-time ratio C1/{c} (holds if >= 1.5)",
             lambda m: _ratio(m, "noise", c),
             lambda v, m: v >= 1.5,
+            miss=why,
         ),
         Claim(
             f"72 deg, frictionless: {what} balances in under 60 s (Fig. 9.11): {c} balancing "
             "time in s (holds if < 60)",
             lambda m: _bt(m, c, "wide"),
             lambda v, m: v < 60.0,
+            miss=(_EXPANDS if c == "C2" else "") + "C3 balances from 72 deg at 3.6 s.",
         ),
     )
 
@@ -217,6 +272,9 @@ CLAIMS = (
         "|theta| over the last 10 s in deg (holds if > 60, i.e. C1 does not balance)",
         lambda m: m["C1"]["cases"]["wide"]["max_abs_theta_deg_last_10s"] or math.inf,
         lambda v, m: v > 60.0,
+        miss="with the default universes (F up to 30 N) this FLC swings the pendulum up from "
+        "72 deg and balances it at 3.5 s; the thesis's FLC, whose universes are only drawn, "
+        "evidently could not.",
     ),
 )
 
@@ -267,9 +325,11 @@ LABELS = {"C1": "FLC", "C2": "FLC + RFPT G1 (printed K=-1e5)", "C3": "FLC + RFPT
 
 #: the forms of G1 :func:`make_experiment` knows: ``scalar`` (4.6) and ``vector`` (ch. 7.2)
 FORMS: dict[str, Any] = {"scalar": rfpt.g1, "vector": rfpt.vector}
+#: the responses G1 may see (Fig. 9.6 draws ``q'' = [xc'', theta'']``): the plant that reports it
+RESPONSES: dict[str, DisturbedCartPendulum] = {"xc": PLANT, "theta": THETA_PLANT}
 
 #: the readings of ch. 9's open choices the claims ledger runs itself (the universe readings,
-#: heavier, are run by ``scripts/readings.py``: :data:`UNIVERSE_READINGS`)
+#: heavier, are run by ``scripts/readings.py``: :data:`SCRIPT_READINGS`)
 READINGS = (
     Reading(
         "K-sign-flipped",
@@ -288,13 +348,16 @@ READINGS = (
 def make_experiment(
     form: str = "scalar",
     *,
+    response: str = "xc",
     theta_max: float = fuzzy.CH9_THETA_MAX,
     omega_max: float = fuzzy.CH9_OMEGA_MAX,
     force_max: float = fuzzy.CH9_FORCE_MAX,
     name: str = "ch9-flc-pendulum",
 ) -> Experiment:
     """ch. 9's experiment with G1 in ``form`` (:data:`FORMS`) and the FLC's universes
-    ``[-max, max]`` for theta (rad), theta' (rad/s) and F (N).
+    ``[-max, max]`` for theta (rad), theta' (rad/s) and F (N); ``response`` is what G1's
+    ``h`` is computed from (:data:`RESPONSES`: the cart's ``xc''``, the text's "desired
+    ``xc''^D``", by default; ``theta''`` as a reading).
 
     **The form.** Ch. 9.2 extends the FLC "with the first type RFPT (see Section 4.3)", the
     scalar (4.6), and its G1 transforms one signal (the force); ch. 7.2's vector form is
@@ -305,9 +368,13 @@ def make_experiment(
     """
     if form not in FORMS:
         raise ValueError(f"unknown G1 form {form!r}; known: {', '.join(FORMS)}")
+    if response not in RESPONSES:
+        raise ValueError(f"unknown response {response!r}; known: {', '.join(RESPONSES)}")
+    plant = RESPONSES[response]
     transform = FORMS[form]
-    default = (form, theta_max, omega_max, force_max) == (
+    default = (form, response, theta_max, omega_max, force_max) == (
         "scalar",
+        "xc",
         fuzzy.CH9_THETA_MAX,
         fuzzy.CH9_OMEGA_MAX,
         fuzzy.CH9_FORCE_MAX,
@@ -319,13 +386,13 @@ def make_experiment(
         name=name,
         description="Cart-pendulum balanced by a Mamdani FLC without (C1) and with RFPT G1, "
         f"as printed (C2) and with K = +1e5 (C3), ch. 9.3 (G1 form: {form})",
-        plant=PLANT,
+        plant=plant,
         params=params,
         settings=SETTINGS,
         controllers={
-            "C1": lambda: flc_controller(),
-            "C2": lambda: flc_controller(transform=transform()),
-            "C3": lambda: flc_controller(transform=transform(), key="G1s"),
+            "C1": lambda: flc_controller(plant=plant),
+            "C2": lambda: flc_controller(transform=transform(), plant=plant),
+            "C3": lambda: flc_controller(transform=transform(), key="G1s", plant=plant),
         },
         initial_state=initial_state,
         error_fn=error_fn,
@@ -343,6 +410,8 @@ def make_experiment(
 EXPERIMENT = make_experiment()
 #: reading ``vector-form``: G1 in the vector form of ch. 7.2
 EXPERIMENT_VECTOR = make_experiment("vector", name="ch9-flc-pendulum-vector")
+#: reading ``response-theta``: G1 on the force, its ``h`` from ``theta''`` (model inverse)
+EXPERIMENT_THETA = make_experiment(response="theta", name="ch9-flc-pendulum-theta")
 #: readings of the FLC's universes (drawn only, Figs. 9.1-9.3): each scaled by 1/2 and 2
 EXPERIMENT_F_HALF = make_experiment(force_max=fuzzy.CH9_FORCE_MAX / 2, name="ch9-flc-F-half")
 EXPERIMENT_F_DOUBLE = make_experiment(force_max=fuzzy.CH9_FORCE_MAX * 2, name="ch9-flc-F-double")
@@ -350,8 +419,14 @@ EXPERIMENT_INPUTS_HALF = make_experiment(
     theta_max=fuzzy.CH9_THETA_MAX / 2, omega_max=fuzzy.CH9_OMEGA_MAX / 2, name="ch9-flc-in-half"
 )
 
-#: the universe readings ``scripts/readings.py`` runs (one 100 s run of every case each)
-UNIVERSE_READINGS = (
+#: the readings ``scripts/readings.py`` runs (one 100 s run of every case each)
+SCRIPT_READINGS = (
+    Reading(
+        "response-theta",
+        "G1's h from the pendulum's theta'' (the model's theta'' for the FLC's force as the "
+        "desired response) instead of the cart's xc''",
+        experiment="rfpt_jax.experiments.ch9_flc_pendulum:EXPERIMENT_THETA",
+    ),
     Reading(
         "F-universe-half",
         "the FLC's force universe [-15, 15] N instead of [-30, 30] N",

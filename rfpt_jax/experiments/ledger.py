@@ -22,8 +22,10 @@ ch. 12's stops); ``Reading.claims`` indexes that list.  A reading's claims are m
 default's by their text (a variant experiment repeats the claims it bears on).
 
 A reading whose value comes from a heavier script (``scripts/readings.py``: sweeps over an open
-numeric parameter) is fed in as a *readings file* (:func:`load_readings`), a JSON list of
-``{"experiment", "claim" (index), "reading", "description", "measured", "holds"}``.
+numeric parameter, or a declared reading run ahead of the ledger to keep it within its time
+budget) is fed in as a *readings file* (:func:`load_readings`), a JSON list of
+``{"experiment", "claim" (index), "reading", "description", "measured", "holds"}``; a declared
+reading that the file already holds is not run again.
 
 :func:`render_markdown` writes the table of ``docs/claims.md``, grouped by chapter, with the
 misprints and one sentence per claim that does not reproduce.
@@ -291,7 +293,8 @@ def load_readings(path: str | Path) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------------------ running
 
 
-def _sets(reading: Reading) -> list[str]:
+def reading_sets(reading: Reading) -> list[str]:
+    """The reading's overrides and settings as ``rfpt run --set`` assignments."""
     sets = [f"{k}={float(v)!r}" for k, v in reading.overrides.items()]
     return sets + [f"sim.{k}={float(v)!r}" for k, v in reading.settings.items()]
 
@@ -345,14 +348,15 @@ def run_ledger(
             name, out=out / "runs" / name, trajectories=False, force=True, log=None
         )
         readings = {}
-        todo = list(exp.readings)
+        given = {r["reading"] for r in fed if r["experiment"] == name}
+        todo = [r for r in exp.readings if r.name not in given]  # fed: not run again
         fallback = fallback_reading(exp, summ["claims"], fed, name)
         if fallback is not None:
             todo.append(fallback)
         for r in todo:
             rs = run_experiment(
                 r.experiment or name,
-                sets=_sets(r),
+                sets=reading_sets(r),
                 out=out / "runs" / f"{name}@{r.name}",
                 trajectories=False,
                 force=True,

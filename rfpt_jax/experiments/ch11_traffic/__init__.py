@@ -249,11 +249,25 @@ def _rms(m, c):
     return claim_metric(m, c, "rms_e_Ef")
 
 
+#: why "approximate parameters make C1 about 10x worse" misses (docs/ch11-traffic.md)
+_X10_MISS = (
+    "the x1.2 model overestimates the stationary E_f by 44-65% and C1 is clipped at r2 = 0 half "
+    "of the time, while the exact fit is accurate to 0.02%: the ratio is a model error over a "
+    "small fit error (about 50x), and any '10x' depends on how biased the exact fit is."
+)
+#: why C1's error with exact parameters does not keep one sign
+_SIGN_MISS = (
+    "the exact fit's bias (+1.3e3, 0.02% of E_f,d) drowns in the sampled-data effects of the "
+    "same controller (the one-cycle lag behind the moving E_f,d and the road's 46 s lag), "
+    "so the error changes sign about half of the time."
+)
+
 CLAIMS = (
     Claim(
         "approximate parameters make C1 about 10x worse (rms C1-approx / C1-exact, 3..30)",
         lambda m: _rms(m, "C1-approx") / _rms(m, "C1-exact"),
         lambda v, m: 3.0 <= v <= 30.0,
+        miss=_X10_MISS,
     ),
     Claim(
         "approximate parameters do not raise C2's error by an order of magnitude "
@@ -553,6 +567,7 @@ def case_claims(cases: Mapping[str, Mapping[str, Any]], key: str = "dense") -> l
                     st["share_one_sign"] >= 0.9,
                     mean_bias=st["mean"],
                     bias_over_rms=st["bias_over_rms"],
+                    miss=_SIGN_MISS,
                 )
             n2 = f"Ex{ex}/C2-{model}/{s}"
             if n2 not in cases:
@@ -572,7 +587,8 @@ def case_claims(cases: Mapping[str, Mapping[str, Any]], key: str = "dense") -> l
             a, b = f"Ex{ex}/{ctrl}-approx/{s}", f"Ex{ex}/{ctrl}-exact/{s}"
             if a in cases and b in cases:
                 r = rms(a) / rms(b)
-                add(f"Ex{ex}: {text}; rms {ctrl}-approx / {ctrl}-exact", r, lo <= r <= hi)
+                add(f"Ex{ex}: {text}; rms {ctrl}-approx / {ctrl}-exact", r, lo <= r <= hi,
+                    miss=_X10_MISS)  # fmt: skip
         for model in ("exact", "approx"):
             a, b = f"Ex{ex}/C2-{model}/{f}", f"Ex{ex}/C2-{model}/{s}"
             if a in cases and b in cases:
@@ -611,6 +627,7 @@ def case_claims(cases: Mapping[str, Mapping[str, Any]], key: str = "dense") -> l
             "thesis wording: C1's error in Ex2 (approximate) is ~10x that of Ex1 (exact) (3..30)",
             r,
             3.0 <= r <= 30.0,
+            miss=_X10_MISS,
         )
     return claims
 
@@ -927,6 +944,14 @@ __all__ = [
 #: also increased by 20%"; by default that includes the road-sign speeds v0, v4, v5): the
 #: model with the true road-sign speeds (they are posted, so known to the controller)
 READINGS = (
+    Reading(
+        "nominal-lead-one-cycle",
+        "C1 and C2 aim at E_f,d at the end of the hold (nominal.lead = one 100.8 s cycle) "
+        "instead of its start",
+        overrides={"nominal.lead": DT_SLOW},
+        # the C1 claims at 100.8 s sampling (the lead is one slow cycle, wrong for 10 s)
+        claims=(0, 6, 8, 10, 15, 17, 19, 24),
+    ),
     Reading(
         "road-sign-speeds-known",
         "the approximate model keeps the true boundary speeds v0 = v4 = v5 = 114 km/h (every "
