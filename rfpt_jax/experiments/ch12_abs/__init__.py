@@ -63,14 +63,26 @@ def extend(out_dir, summary: dict[str, Any], params: Mapping[str, Any], settings
     return summary
 
 
-#: readings of the rule's open points (ch. 12.2): its threshold on the wheel's angular jerk
-#: (``Dw_max = 100 rad/s^3`` as printed) and the gain of its second branch (``Lambda = 500/s``);
-#: the start-up (``abs.apply_on_start``) and J (``ex2-realistic-J``) are cases already
+#: readings of ch. 12's open points: the rule's threshold on the wheel's angular jerk
+#: (``Dw_max = 100 rad/s^3`` as printed), the place of Burckhardt's speed term in (3.27) and
+#: how the rule integrates its torque estimate; the start-up (``abs.apply_on_start``) and J
+#: (``ex2-realistic-J``) are cases already
 READINGS = (
     Reading(
         "Dw_max-50",
         "the rule's jerk Dw_max = 50 rad/s^3 instead of 100",
         overrides={"abs.Dw_max": 50.0},
+    ),
+    Reading(
+        "mu-speed-term-on-slip",
+        "Burckhardt's speed term as e^(-B4 lambda v) (plant.speed_on_slip = 1) instead of the "
+        "printed e^(-B4 v) of (3.27)",
+        overrides={"plant.speed_on_slip": 1.0},
+    ),
+    Reading(
+        "euler-torque-estimate",
+        "the rule's Tb_est integrated by explicit Euler per cycle (abs.torque_euler = 1)",
+        overrides={"abs.torque_euler": 1.0},
     ),
 )
 

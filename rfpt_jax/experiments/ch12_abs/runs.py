@@ -219,6 +219,14 @@ def _case(cases, name, key):
     return v
 
 
+#: why the rule does not keep mu near its peak (docs/ch12-abs.md, "Why the rule falls short")
+_HILL_CLIMBER = (
+    "the rule is a hill climber on theta in time: with the printed e^(-B4 v) friction also "
+    "rises as the car slows at constant slip, so theta' > 0 keeps it braking harder past the "
+    "peak until the wheel locks (7.1 s, a third of Ex2's braking)."
+)
+
+
 def claims(cases: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
     """The chapter's claims, measured on the cases (a claim whose cases were not run is left
     out)."""
@@ -233,12 +241,14 @@ def claims(cases: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
             "braking, holds if >= 0.9",
             lambda c: _case(c, "ex2", "mean_mu_over_peak"),
             lambda v: v >= 0.9,
+            _HILL_CLIMBER,
         ),
         (
             "the slip speed v - r omega is kept high (Figs. 12.4, 12.8) without locking the "
             "wheel: fraction of Ex2's braking with the wheel locked, holds if 0",
             lambda c: _case(c, "ex2", "locked_fraction"),
             lambda v: v == 0.0,
+            _HILL_CLIMBER,
         ),
         (
             "dry asphalt brakes considerably shorter than the changing roads (Figs. 12.5, 12.9): "
@@ -259,6 +269,9 @@ def claims(cases: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
             "limit, holds if <= 1.1",
             lambda c: _case(c, "ex2", "ratio_to_limit"),
             lambda v: v <= 1.1,
+            "the rule stops 1.3x the physical limit's distance: it climbs the friction curve in "
+            "time, past the peak, and locks the wheel for a third of the braking (1.22x with "
+            "the speed term on the slip, where it no longer locks).",
         ),
         (
             "(not a thesis claim) the stop hardly depends on the wheel inertia: distance ratio "
@@ -291,12 +304,15 @@ def claims(cases: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
         ),
     ]
     out = []
-    for text, measure, holds in specs:
+    for text, measure, holds, *miss in specs:
         try:
             value = float(measure(cases))
         except KeyError:
             continue
-        out.append({"claim": text, "measured": value, "holds": bool(holds(value))})
+        out.append(
+            {"claim": text, "measured": value, "holds": bool(holds(value))}
+            | ({"miss": miss[0]} if miss else {})
+        )
     return out
 
 
