@@ -27,6 +27,7 @@ from rfpt_jax.experiments.ledger import (
     LedgerError,
     counts,
     load_readings,
+    reading_changes,
     render_markdown,
     run_ledger,
 )
@@ -116,7 +117,13 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "claims.json", records)
     write_json(
         out / "ledger.json",
-        {"counts": counts(records), "before": before, "times_s": times, "total_s": total},
+        {
+            "counts": counts(records),
+            "before": before,
+            "times_s": times,
+            "total_s": total,
+            "most_changed": reading_changes(records)[:5],
+        },
     )
     if docs != "-":
         Path(docs).write_text(render_markdown(records, before, times))
