@@ -3,7 +3,8 @@
     python scripts/readings.py --out DIR [READING ...]
 
 Writes ``DIR/readings.json``: one entry per (reading, claim) with the claim's index in its
-experiment, the measured value and whether the claim holds under that reading; then
+experiment and its text (``claim_text``, what the ledger matches when present), the measured
+value and whether the claim holds under that reading; then
 ``python scripts/reproduce_thesis.py --out L --readings DIR/readings.json`` lists them among
 each claim's ``readings_tried``.  The readings run here:
 
@@ -74,6 +75,7 @@ def _entries(
         {
             "experiment": name,
             "claim": texts.index(c["claim"]),
+            "claim_text": c["claim"],
             "reading": reading,
             "description": description,
             "measured": c["measured"],

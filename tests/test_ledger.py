@@ -234,3 +234,21 @@ def test_run_ledger_runs_declared_readings_unless_fed(tmp_path, monkeypatch):
     assert by[1]["verdict"] == "reproduces_under_reading" and by[1]["reading"] == "disturbance-3Hz"
     assert by[0]["verdict"] == "does_not_reproduce"  # the 3 Hz reading bears on 1, 3, 5 only
     assert [t["reading"] for t in by[0]["readings_tried"]] == ["substeps-8"]
+
+
+def test_fed_readings_match_by_claim_text_before_index():
+    """A reading's run may leave a claim out (a case that did not finish), shifting the later
+    indices; an entry with ``claim_text`` is matched by its text."""
+    default = [{"claim": t, "measured": 2.0, "holds": False} for t in ("one", "two", "three")]
+    fed = [
+        {"experiment": "x", "claim": 1, "claim_text": "three", "reading": "r", "measured": 0.1,
+         "holds": True},
+        {"experiment": "x", "claim": 1, "reading": "old", "measured": 5.0, "holds": False},
+        {"experiment": "x", "claim": 0, "reading": "old", "measured": 4.0, "holds": False},
+    ]  # fmt: skip
+    recs = experiment_records("x", default, {}, fed)
+    assert [t["reading"] for t in recs[1]["readings_tried"]] == ["old"]
+    assert recs[2]["verdict"] == "reproduces_under_reading" and recs[2]["measured"] == 0.1
+    assert [t["measured"] for t in recs[0]["readings_tried"]] == [4.0]
+    with pytest.raises(LedgerError):  # another experiment's entries do not count
+        experiment_records("y", default, {}, fed)

@@ -24,7 +24,8 @@ default's by their text (a variant experiment repeats the claims it bears on).
 A reading whose value comes from a heavier script (``scripts/readings.py``: sweeps over an open
 numeric parameter, or a declared reading run ahead of the ledger to keep it within its time
 budget) is fed in as a *readings file* (:func:`load_readings`), a JSON list of
-``{"experiment", "claim" (index), "reading", "description", "measured", "holds"}``; a declared
+``{"experiment", "claim" (index), "reading", "description", "measured", "holds"}`` (and
+``claim_text``, matched instead of the index when present); a declared
 reading that the file already holds is not run again.
 
 :func:`render_markdown` writes the table of ``docs/claims.md``, grouped by chapter, with the
@@ -229,6 +230,14 @@ def _annotations(exp: Experiment | None, name: str, claim: str, extra: Mapping[s
     return misprints, miss
 
 
+def _is_claim(entry: Mapping[str, Any], index: int, text: str) -> bool:
+    """Whether a readings-file entry is about claim ``index`` (by its ``claim_text`` when it has
+    one: a reading's run may leave out a claim whose cases did not finish, shifting indices)."""
+    if "claim_text" in entry:
+        return entry["claim_text"] == text
+    return int(entry["claim"]) == index
+
+
 def experiment_records(
     name: str,
     default: Sequence[Mapping[str, Any]],
@@ -255,7 +264,7 @@ def experiment_records(
                         "holds": match[0]["holds"],
                     }
                 )
-        tried += [r for r in fed if r["experiment"] == name and int(r["claim"]) == i]
+        tried += [r for r in fed if r["experiment"] == name and _is_claim(r, i, c["claim"])]
         misprints, miss = _annotations(exp, name, c["claim"], c)
         records.append(
             claim_record(
@@ -317,7 +326,13 @@ def fallback_reading(
     names it like any other reading.
     """
     covered = {i for r in exp.readings for i in (r.claims or range(len(default)))}
-    covered |= {int(r["claim"]) for r in fed if r["experiment"] == name}
+    covered |= {
+        i
+        for r in fed
+        if r["experiment"] == name
+        for i, c in enumerate(default)
+        if _is_claim(r, i, c["claim"])
+    }
     bare = tuple(i for i, c in enumerate(default) if not c["holds"] and i not in covered)
     if not bare:
         return None

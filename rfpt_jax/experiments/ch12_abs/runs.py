@@ -346,13 +346,18 @@ def closing_note(cases: Mapping[str, Mapping[str, Any]]) -> str:
             )
         parts.append(text + ".")
     lf, mu = get("ex2", "locked_fraction"), get("ex2", "mean_mu_over_peak")
-    if lf is not None and mu is not None:
+    first = get("ex2", "first_lock_s")
+    if lf is not None and mu is not None and first is not None:
         parts.append(
             f"The rule does not hold the peak: over Ex2 the friction averages {mu:.2f} of the "
             f"road's peak and the wheel is locked for {100 * lf:.0f}% of the braking (first lock "
-            f"at {get('ex2', 'first_lock_s'):.2f} s): the e^(-B4 v) factor of (3.27) makes the "
+            f"at {first:.2f} s): the e^(-B4 v) factor of (3.27) makes the "
             "friction rise as the car slows, so theta'_est > 0 keeps the rule in its "
             "'brake more' branch past the peak."
+        )
+    elif lf is not None and mu is not None:  # e.g. the speed term on the slip: no lock
+        parts.append(
+            f"Over Ex2 the friction averages {mu:.2f} of the road's peak and the wheel never locks."
         )
     j1, j500 = get("ex2-realistic-J", "stop_distance_m"), get("ex2", "stop_distance_m")
     if j1 is not None and j500 is not None:
