@@ -47,35 +47,18 @@ from rfpt_jax.experiments.base import (
     Case,
     Claim,
     Experiment,
+    Reading,
     Settings,
     case_params,
     run_loop,
     simulate_controller,
 )
-from rfpt_jax.experiments.ch9_flc_pendulum import DisturbedCartPendulum
+from rfpt_jax.experiments.ch9_flc_pendulum import ThetaPendulum
 from rfpt_jax.params import as_arrays
-from rfpt_jax.plants.cart_pendulum import accelerations
 from rfpt_jax.rfpt import local_contraction
 
 WEIGHTS = Path(__file__).with_name("ch10_nn_weights.json")
 LAMBDA = (1.0, 8.0)  # (lambda_x, lambda_theta)
-
-
-class ThetaPendulum(DisturbedCartPendulum):
-    """The disturbed cart-pendulum whose observed response is ``theta''`` (ch. 10)."""
-
-    def response(self, t, x, u, params):
-        th_dd = accelerations(x, u[0], params)[1] + self._disturbance(t, params)[1]
-        return jnp.reshape(th_dd, (1,))
-
-    def inverse(self, t, x, r, model):
-        """The force giving ``theta'' = r`` in the model (``cos theta != 0``)."""
-        m = model
-        xc_d, th, th_d = x[1], x[2], x[3]
-        s, c = jnp.sin(th), jnp.cos(th)
-        D = m["M"] + m["m"] * s * s
-        mu = ((m["M"] + m["m"]) * m["g"] * s - m["L"] * D * r) / c
-        return mu - m["m"] * m["L"] * th_d**2 * s + m["b"] * xc_d
 
 
 PLANT = ThetaPendulum()
@@ -188,12 +171,19 @@ CLAIMS = (
         "RMS theta C1/C2, disturbed (holds if >= 30)",
         lambda m: _rms(m, "C1", "disturbed", "rms_theta") / _rms(m, "C2", "disturbed", "rms_theta"),
         lambda v, m: v >= 30.0,
+        miss="RFPT cuts the theta'' response error 29x, but the tracking errors are set by the "
+        "network's PD-taught kinematic law (its lag on the trapezoid and the cascade's steady "
+        "offset), not by the model error RFPT removes: C1/C2 stays 1.1-1.8 under every "
+        "disturbance amplitude and form tried.",
     ),
     Claim(
         "with disturbances RFPT cuts the cart error by orders of magnitude: RMS x error "
         "C1/C2, disturbed (holds if >= 10)",
         lambda m: _rms(m, "C1", "disturbed", "rms_x") / _rms(m, "C2", "disturbed", "rms_x"),
         lambda v, m: v >= 10.0,
+        miss="the cart error is the kinematic law's lag and the cascade's 0.03 m offset, which "
+        "RFPT acting on theta'' does not remove: C1/C2 stays 1.1-1.2 under every disturbance "
+        "tried.",
     ),
     Claim(
         "without disturbances RFPT improves the angle error too: RMS theta C1/C2, clean "
@@ -237,6 +227,29 @@ def plot_paths(out: Path, summary: dict, params: Mapping[str, Any], settings: Se
     plotting.close(fig)
 
 
+#: readings of ch. 10's open disturbance (amplitudes and form not given; 0.4 m/s^2 on x'' and
+#: 0.5 rad/s^2 on theta'' by default, ch. 9's values)
+READINGS = (
+    Reading(
+        "disturbance-x4",
+        "disturbance amplitudes x4 (1.6 m/s^2 on x'', 2.0 rad/s^2 on theta'')",
+        overrides={"plant.dist_x": 1.6, "plant.dist_th": 2.0},
+        claims=(0, 1),
+    ),
+    Reading(
+        "disturbance-x0.25",
+        "disturbance amplitudes x0.25 (0.1 m/s^2 on x'', 0.125 rad/s^2 on theta'')",
+        overrides={"plant.dist_x": 0.1, "plant.dist_th": 0.125},
+        claims=(0, 1),
+    ),
+    Reading(
+        "disturbance-theta-only",
+        "the sinusoid on theta'' only (none on x'')",
+        overrides={"plant.dist_x": 0.0},
+        claims=(0, 1),
+    ),
+)
+
 EXPERIMENT = Experiment(
     name="ch10-nn-pendulum",
     description="Cart-pendulum tracking with an MLP kinematic law (PD-taught) without (C1) and "
@@ -253,6 +266,7 @@ EXPERIMENT = Experiment(
     cases=CASES,
     figures=("tracking", "response", "control"),
     extend=plot_paths,
+    readings=READINGS,
 )
 
 

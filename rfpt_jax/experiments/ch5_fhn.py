@@ -39,6 +39,7 @@ from rfpt_jax.experiments.base import (
     Case,
     Claim,
     Experiment,
+    Reading,
     Settings,
     case_metric,
     claim_metric,
@@ -146,6 +147,9 @@ CLAIMS = (
         "steady state [window] (ratio C2/C1; holds if 1/6 <= ratio <= 2/3)",
         lambda m: _ratio(m, "rms_e1", "clean"),
         lambda v, m: 1 / 6 <= v <= 2 / 3,
+        miss="after 5 s the two driven neurons are nearly synchronous even without control "
+        "(RMS 1.5e-3, docs/ch5-fhn.md), C1 reaches 1.0e-3 and C2 stays at 1.4e-3, so 'one "
+        "third' is a transient result (claim 2 holds at 0.36), under every integration tried.",
     ),
     Claim(
         "with disturbance, RFPT (C2) cuts the RMS of x1-y1 to about one third of PD (C1), "
@@ -172,6 +176,9 @@ CLAIMS = (
         "than with C1 (Fig. 5.2): ratio of RMS response errors C2/C1 (holds if < 0.1)",
         lambda m: _ratio(m, "rms_response_error", "clean"),
         lambda v, m: v < 0.1,
+        miss="C2's response error is 0.31 of C1's, the same with 8 substeps and with the "
+        "Scilab-like integrator, so the miss is not the integration's; 'almost one line' is read "
+        "off Fig. 5.2 by eye and the 0.1 threshold is this project's.",
     ),
     Claim(
         "with disturbance C2 still achieves better response tracking than C1 (Fig. 5.2): ratio "
@@ -184,6 +191,37 @@ CLAIMS = (
 CASES = (
     Case("clean", "no disturbance", {"plant.disturbance": 0.0}),
     Case("disturbed", "with disturbance", {"plant.disturbance": 1.0}),
+)
+
+#: readings of ch. 5.2's open choices: the disturbances' frequencies ("high-frequency periodic
+#: signals with half amplitude of I", frequency not given: 10 and 15 Hz by default) and the
+#: integration (the thesis used Scilab's adaptive solver; ``scripts/readings.py`` runs that
+#: integrator, atol 1e-2, rtol 1e-3, as reading ``scilab-integrator``)
+READINGS = (
+    Reading(
+        "disturbance-3Hz",
+        "disturbance frequencies 3 and 4.5 Hz (about 2.5x the excitation's 1.271 Hz)",
+        overrides={"plant.f1": 3.0, "plant.f2": 4.5},
+        claims=(1, 3, 5),
+    ),
+    Reading(
+        "disturbance-50Hz",
+        "disturbance frequencies 50 and 75 Hz",
+        overrides={"plant.f1": 50.0, "plant.f2": 75.0},
+        claims=(1, 3, 5),
+    ),
+    Reading(
+        "disturbance-full-amplitude",
+        "disturbance amplitude 0.5, the excitation's own (reading 'half amplitude' as the "
+        "peak-to-peak half of I's 2 x 0.5)",
+        overrides={"plant.D1": 0.5, "plant.D2": 0.5},
+        claims=(1, 3, 5),
+    ),
+    Reading(
+        "substeps-8",
+        "8 fixed Tsit5 substeps per 2 ms cycle instead of 2 (is a miss an integration artefact?)",
+        settings={"substeps": 8},
+    ),
 )
 
 EXPERIMENT = Experiment(
@@ -202,6 +240,7 @@ EXPERIMENT = Experiment(
     cases=CASES,
     figures=("tracking", "response", "scatter"),
     extra_metrics=transient_metrics,
+    readings=READINGS,
 )
 
 
@@ -273,6 +312,10 @@ CLAIMS_NOISE = (
             _rms(m, "C2", "F1", "rms_response_error") / _rms(m, "C2", "clean", "rms_response_error")
         ),
         lambda v, m: v <= 1.5,
+        miss="F1 (beta 0.9) filters every differenced signal here, the observed y1'' that G2 "
+        "sees included, which lags the true one by about beta/(1-beta) = 9 cycles; G2 then "
+        "deforms against a stale response and the true response error is 91x the clean run's "
+        "under every reading tried (what the thesis filtered is not stated).",
     ),
     Claim(
         "under noise F1 is the best choice: RMS x1-y1 with noise+F1 over the better of noise "
@@ -302,6 +345,18 @@ CLAIMS_NOISE = (
     ),
 )
 
+#: readings of ch. 5.2.1's open noise amplitude (sigma per sample on x1 and y1; 1e-6 by
+#: default): the claims over a range of sigma (each a full 30 s run of the six cases)
+READINGS_NOISE = tuple(
+    Reading(
+        f"noise-sigma-{sigma:.0e}",
+        f"sensor noise sigma = {sigma:.0e} per sample on x1, y1 (default {NOISE_STD:.0e})",
+        overrides={"sensing.noise_std": sigma},
+        claims=(1, 2, 5, 6, 7),
+    )
+    for sigma in (1e-8, 1e-7, 1e-5)
+)
+
 EXPERIMENT_NOISE = Experiment(
     name="ch5-fhn-noise",
     description="FitzHugh-Nagumo synchronization with noisy sensors, backward differences "
@@ -318,4 +373,5 @@ EXPERIMENT_NOISE = Experiment(
     cases=CASES_NOISE,
     figures=("tracking", "response", "scatter"),
     extra_metrics=final_metrics,
+    readings=READINGS_NOISE,
 )

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from rfpt_jax.experiments.base import Settings
+from rfpt_jax.experiments.base import Reading, Settings
 from rfpt_jax.experiments.ch12_abs import figures, runs
 from rfpt_jax.experiments.ch12_abs.cases import (
     BASE,
@@ -63,7 +63,30 @@ def extend(out_dir, summary: dict[str, Any], params: Mapping[str, Any], settings
     return summary
 
 
-EXPERIMENT = dataclasses.replace(BASE, extend=extend)
+#: readings of ch. 12's open points: the rule's threshold on the wheel's angular jerk
+#: (``Dw_max = 100 rad/s^3`` as printed), the place of Burckhardt's speed term in (3.27) and
+#: how the rule integrates its torque estimate; the start-up (``abs.apply_on_start``) and J
+#: (``ex2-realistic-J``) are cases already
+READINGS = (
+    Reading(
+        "Dw_max-50",
+        "the rule's jerk Dw_max = 50 rad/s^3 instead of 100",
+        overrides={"abs.Dw_max": 50.0},
+    ),
+    Reading(
+        "mu-speed-term-on-slip",
+        "Burckhardt's speed term as e^(-B4 lambda v) (plant.speed_on_slip = 1) instead of the "
+        "printed e^(-B4 v) of (3.27)",
+        overrides={"plant.speed_on_slip": 1.0},
+    ),
+    Reading(
+        "euler-torque-estimate",
+        "the rule's Tb_est integrated by explicit Euler per cycle (abs.torque_euler = 1)",
+        overrides={"abs.torque_euler": 1.0},
+    ),
+)
+
+EXPERIMENT = dataclasses.replace(BASE, extend=extend, readings=READINGS)
 
 __all__ = [
     "CASES",

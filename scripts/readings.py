@@ -1,0 +1,247 @@
+"""The heavier readings of the thesis's open choices, for the claims ledger's ``--readings``.
+
+    python scripts/readings.py --out DIR [READING ...]
+
+Writes ``DIR/readings.json``: one entry per (reading, claim) with the claim's index in its
+experiment and its text (``claim_text``, what the ledger matches when present), the measured
+value and whether the claim holds under that reading; then
+``python scripts/reproduce_thesis.py --out L --readings DIR/readings.json`` lists them among
+each claim's ``readings_tried``.  The readings run here:
+
+* ``scilab-integrator`` (ch5-fhn, ch5-fhn-noise): the thesis ran Scilab's adaptive solver with
+  atol 1e-2 and rtol 1e-3 (its numbers include that integrator's error); here
+  :class:`rfpt_jax.loop.Adaptive` (Tsit5, the same tolerances, one solve per cycle);
+* ``noise-sigma-sweep`` (ch5-fhn-noise): ``sweeps/ch5-fhn-noise-sigma.toml`` through
+  :func:`rfpt_jax.run_sweep`, C2 over the open noise amplitude sigma; the claims that compare
+  the noise and filter cases by RMS or peak (#1, #5, #6) at each sigma, one reading per sigma
+  (``noise-sigma-sweep-1e-06`` is the default's point: it must give the default's numbers);
+* ``error-at-sampling-instants`` (ch11-traffic): the case claims (C1's sign share, C2's bias,
+  the x10 ratios) on the error at the sampling instants instead of every integrator substep;
+* ch. 9's FLC universes and the response G1 sees
+  (``rfpt_jax.experiments.ch9_flc_pendulum.SCRIPT_READINGS``), each a
+  full 100 s run of every case.
+
+Naming readings runs only those; a declared reading of any experiment (``EXPERIMENT:READING``,
+``Experiment.readings``) can be named too, to run it ahead of the ledger, which then does not
+run it again.  Bad input exits with one line and code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import xarray as xr
+
+import rfpt_jax.experiments.ch11_traffic as traffic
+from rfpt_jax import run_sweep
+from rfpt_jax.experiments import Reading, get, names
+from rfpt_jax.experiments.base import (
+    ControllerRun,
+    Experiment,
+    case_settings,
+    controller_metrics,
+    nest,
+    planned_runs,
+    run_params,
+    summary,
+)
+from rfpt_jax.experiments.ch9_flc_pendulum import SCRIPT_READINGS
+from rfpt_jax.experiments.ledger import reading_sets
+from rfpt_jax.experiments.runner import RunError, run_experiment
+from rfpt_jax.loop import Adaptive, simulate
+from rfpt_jax.outputs import write_json
+from rfpt_jax.params import as_arrays
+
+SCILAB = Adaptive(rtol=1e-3, atol=1e-2)
+ROOT = Path(__file__).resolve().parents[1]
+SIGMA_SWEEP = ROOT / "sweeps" / "ch5-fhn-noise-sigma.toml"
+
+
+def _entries(
+    name: str, reading: str, description: str, claims: list[dict], texts: list[str] | None = None
+) -> list[dict]:
+    """Readings-file entries: each claim of ``claims`` at its index in ``texts`` (default:
+    ``name``'s ``Experiment.claims``; a default run's ``summary["claims"]`` where an ``extend``
+    step adds claims)."""
+    texts = [c.claim for c in get(name).claims] if texts is None else texts
+    return [
+        {
+            "experiment": name,
+            "claim": texts.index(c["claim"]),
+            "claim_text": c["claim"],
+            "reading": reading,
+            "description": description,
+            "measured": c["measured"],
+            "holds": c["holds"],
+        }
+        for c in claims
+        if c["claim"] in texts
+    ]
+
+
+def adaptive_claims(exp: Experiment) -> list[dict]:
+    """``exp``'s claims with every run integrated by :data:`SCILAB` instead of fixed steps."""
+    runs = {}
+    for ctrl, case in planned_runs(exp):
+        s = case_settings(exp, exp.settings, case)
+        p = as_arrays(run_params(exp, exp.params, case))
+        controller = exp.controllers[ctrl]()
+
+        def run(p, controller=controller, s=s):
+            return simulate(
+                exp.plant, controller, p, exp.initial_state(p), dt_cycle=s.dt_cycle,
+                n_cycles=s.n_cycles, error_fn=exp.error_fn, integrator=SCILAB, window=s.window,
+                save_every=s.save_every,
+            )  # fmt: skip
+
+        result = jax.block_until_ready(jax.jit(run)(p))
+        runs[(ctrl, case)] = ControllerRun(result, controller_metrics(exp, result, s), 0.0, 0.0)
+    return summary(exp, nest(exp, runs), exp.settings)["claims"]
+
+
+def scilab(name: str) -> Callable[[Path], list[dict]]:
+    def go(out: Path) -> list[dict]:
+        return _entries(
+            name,
+            "scilab-integrator",
+            "Scilab-like adaptive integration (Tsit5, atol 1e-2, rtol 1e-3) instead of fixed steps",
+            adaptive_claims(get(name)),
+        )
+
+    return go
+
+
+def variant(name: str, reading: Reading) -> Callable[[Path], list[dict]]:
+    """A declared reading of ``name`` (overrides, settings or a variant experiment), run as the
+    ledger would run it; its claims are indexed by ``name``'s ``Experiment.claims`` for a
+    variant experiment and by the run's own claims (an ``extend`` step's included) otherwise."""
+
+    def go(out: Path) -> list[dict]:
+        summ = run_experiment(
+            reading.experiment or name, sets=reading_sets(reading),
+            out=out / f"{name}@{reading.name}", trajectories=False, force=True, log=None,
+        )  # fmt: skip
+        texts = None if reading.experiment else [c["claim"] for c in summ["claims"]]
+        got = _entries(name, reading.name, reading.description, summ["claims"], texts)
+        return [g for g in got if not reading.claims or g["claim"] in reading.claims]
+
+    return go
+
+
+def sigma_sweep(out: Path) -> list[dict]:
+    """ch5-fhn-noise's claims #1, #5, #6 at each sigma of :data:`SIGMA_SWEEP`."""
+    plan = run_sweep(SIGMA_SWEEP, out / "ch5-fhn-noise-sigma", force=True)
+    ds = xr.open_zarr(plan.store)
+
+    def at(var, sigma, noise, beta):
+        v = ds[var].sel({"sensing.noise_std": sigma, "sensing.noise": noise, "sensing.beta": beta})
+        return float(v) if not bool(ds["diverged"].sel(
+            {"sensing.noise_std": sigma, "sensing.noise": noise, "sensing.beta": beta}
+        )) else float("inf")  # fmt: skip
+
+    entries = []
+    for sigma in ds["sensing.noise_std"].values:
+        sigma = float(sigma)
+        r_none, r_f2, r_f1 = (at("rms_e1", sigma, 1.0, b) for b in (0.0, 0.5, 0.9))
+        values = {
+            1: (at("max_abs_e1", sigma, 1.0, 0.0) / at("max_abs_e1", sigma, 0.0, 0.0), "> 10"),
+            5: (r_f1 / min(r_none, r_f2), "< 1"),
+            6: (r_f1 / r_f2, "< 0.5"),
+        }
+        for k, (v, rule) in values.items():
+            limit = float(rule.split()[1])
+            entries.append(
+                {
+                    "experiment": "ch5-fhn-noise",
+                    "claim": k,
+                    "reading": f"noise-sigma-sweep-{sigma:.0e}",
+                    "description": f"sensor noise sigma = {sigma:.0e} (sigma sweep)",
+                    "measured": v,
+                    "holds": bool(v > limit if rule[0] == ">" else v < limit),
+                }
+            )
+    return entries
+
+
+def traffic_sampled(out: Path) -> list[dict]:
+    """ch. 11.2's case claims with the error taken at the sampling instants (what a loop
+    detector read once per cycle reports) instead of at every integrator substep."""
+    summ = run_experiment(
+        "ch11-traffic", out=out / "ch11-traffic", trajectories=False, force=True, log=None
+    )
+    texts = [c["claim"] for c in summ["claims"]]
+    claims = [c for c in traffic.case_claims(summ["cases"], key="sampled")
+              if c.get("thesis_claim") is not False]  # fmt: skip
+    return _entries(
+        "ch11-traffic",
+        "error-at-sampling-instants",
+        "the error's sign share, bias and RMS at the sampling instants instead of every substep",
+        claims,
+        texts,
+    )
+
+
+#: the readings run when none is named (each experiment's declared readings can be named too,
+#: ``EXPERIMENT:READING``, to run them ahead of the ledger)
+READINGS: dict[str, Callable[[Path], list[dict]]] = {
+    "ch11-traffic:error-at-sampling-instants": traffic_sampled,
+    "ch5-fhn-noise:noise-sigma-sweep": sigma_sweep,
+    "ch5-fhn:scilab-integrator": scilab("ch5-fhn"),
+    "ch5-fhn-noise:scilab-integrator": scilab("ch5-fhn-noise"),
+    **{f"ch9-flc-pendulum:{r.name}": variant("ch9-flc-pendulum", r) for r in SCRIPT_READINGS},
+}
+
+
+def declared() -> dict[str, Callable[[Path], list[dict]]]:
+    """Every registered experiment's declared readings, as ``EXPERIMENT:READING``."""
+    return {f"{n}:{r.name}": variant(n, r) for n in names() for r in get(n).readings}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("readings", nargs="*", help=f"any of: {', '.join(READINGS)}")
+    args = ap.parse_args(argv)
+    known = READINGS | declared()
+    unknown = [r for r in args.readings if r not in known]
+    if unknown:
+        print(f"error: unknown reading {', '.join(unknown)}; known: {', '.join(known)}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".probe").write_text("")
+        (out / ".probe").unlink()
+    except OSError as e:
+        print(f"error: --out {out}: not a writable directory ({e.strerror})", file=sys.stderr)
+        return 2
+    entries: list[dict[str, Any]] = []
+    times = {}
+    for key in args.readings or READINGS:
+        t0 = time.perf_counter()
+        try:
+            got = known[key](out / "runs")
+        except RunError as e:
+            print(f"error: {key}: {e}", file=sys.stderr)
+            return 2
+        times[key] = time.perf_counter() - t0
+        print(f"{key}: {len(got)} claims in {times[key]:.0f} s")
+        for g in got:
+            print(f"  [{'holds' if g['holds'] else 'MISS '}] #{g['claim']}: {g['measured']}")
+        entries += got
+    write_json(out / "readings.json", entries)
+    (out / "times.json").write_text(json.dumps(times, indent=2))
+    print(f"wrote {out / 'readings.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
