@@ -1,17 +1,19 @@
 """The thesis claims ledger: every registered experiment at thesis horizons, with its readings.
 
     python scripts/reproduce_thesis.py --out DIR [--docs docs/claims.md]
-        [--readings DIR2/readings.json ...] [--before docs/claims-before.json] [EXPERIMENT ...]
+        [--readings docs/readings.json ...] [--before docs/claims-before.json] [EXPERIMENT ...]
 
 Each experiment runs as ``rfpt run EXPERIMENT`` would (its defaults, then each of its
 ``Experiment.readings``) into ``DIR/runs/``; ``DIR/claims.json`` gets one record per claim
 (``experiment``, ``claim``, ``measured``, ``holds``, ``verdict``, ``reading``,
 ``readings_tried``; see :mod:`rfpt_jax.experiments.ledger`), and ``--docs`` the generated
 markdown (``-`` skips it).  ``--readings`` feeds in the heavier readings of
-``scripts/readings.py``; ``--before`` is a per-claim list of an earlier ledger (its counts are
-shown beside today's); ``--from DIR0/claims.json`` renders an earlier run's records again
-(into ``--out`` and ``--docs``) without running anything.  Naming experiments limits the
-ledger to them (then ``--docs`` defaults to ``-``).  Bad input exits with one line and code 2.
+``scripts/readings.py`` (default: the repository's ``docs/readings.json``, their last run);
+``--before`` is a per-claim list of an earlier ledger (default ``docs/claims-before.json``,
+today's main before the readings; its counts are shown beside today's); ``--from
+DIR0/claims.json`` renders an earlier run's records again (into ``--out`` and ``--docs``)
+without running anything.  Naming experiments limits the ledger to them (then ``--docs``
+defaults to ``-``).  Bad input exits with one line and code 2.
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ from rfpt_jax.experiments.ledger import (
 )
 from rfpt_jax.experiments.runner import RunError
 from rfpt_jax.outputs import write_json
+
+#: the repository's docs/: the generated ledger, the readings run ahead, the earlier ledger
+DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
 def _writable(path: Path, what: str) -> None:
@@ -74,14 +79,21 @@ def earlier(path: Path) -> tuple[list[dict], dict[str, float], float]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="directory for claims.json and the runs")
-    ap.add_argument("--docs", default=None, help="markdown to write (default docs/claims.md)")
+    ap.add_argument(
+        "--docs", default=None, help=f"markdown to write (default {DOCS / 'claims.md'})"
+    )
     ap.add_argument(
         "--readings",
         action="append",
-        default=[],
-        help="a readings.json of scripts/readings.py (repeatable)",
+        default=None,
+        help="a readings.json of scripts/readings.py (repeatable; default "
+        f"{DOCS / 'readings.json'}; 'none' for none)",
     )
-    ap.add_argument("--before", default=None, help="an earlier ledger's per-claim list")
+    ap.add_argument(
+        "--before",
+        default=str(DOCS / "claims-before.json"),
+        help="an earlier ledger's per-claim list ('none' for none; default: %(default)s)",
+    )
     ap.add_argument(
         "--from",
         dest="from_",
@@ -98,13 +110,15 @@ def main(argv: list[str] | None = None) -> int:
                 f"unknown experiment {', '.join(map(repr, unknown))}; known: {', '.join(known)}"
             )
         chosen = args.experiments or known
-        docs = args.docs or ("-" if args.experiments else "docs/claims.md")
+        docs = args.docs or ("-" if args.experiments else str(DOCS / "claims.md"))
+        readings = [str(DOCS / "readings.json")] if args.readings is None else args.readings
+        readings = [r for r in readings if r != "none"]
         out = Path(args.out)
         _writable(out, "--out")
         if docs != "-":
             _writable(Path(docs).parent, "--docs")
-        fed = [r for path in args.readings for r in load_readings(path)]
-        before = before_counts(Path(args.before)) if args.before else None
+        fed = [r for path in readings for r in load_readings(path)]
+        before = before_counts(Path(args.before)) if args.before != "none" else None
         t0 = time.perf_counter()
         if args.from_:
             records, times, total = earlier(Path(args.from_))

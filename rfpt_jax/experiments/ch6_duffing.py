@@ -137,6 +137,10 @@ CLAIMS = (
         "C4 is about 50% better than C6 (ratio C4/C6, holds if <= 0.67)",
         lambda m: _rms(m, "C4") / _rms(m, "C6"),
         lambda v, m: v <= 0.67,
+        miss="C4 (G3 deforming the second PD's input, the placement of (6.3)) and C6 (G2) reach "
+        "nearly the same error (C4/C6 = 0.97); G3 on the second PD's output as (6.4) writes it "
+        "(373) and the second law on the response error (1.0 to 5e4 for kP 0.2 to 1) make C4 "
+        "worse, so no reading tried makes it 50% better.",
     ),
     Claim(
         "C2 fails: it diverges or tracks worse than plain PD C3 (ratio C2/C3)",

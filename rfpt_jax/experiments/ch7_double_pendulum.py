@@ -201,6 +201,10 @@ CLAIMS = (
         f"C3 is within {BAND} m of the nominal for the largest share of time (C3 share)",
         lambda m: _get(m, "C3", "band_share", 0.0),
         _better("band_share", 0.0, lower=False),
+        miss="With zeta kept on the grid (the default) C3 is within 1 mm 51% of the time against "
+        "C2's 100%; with zeta free (past the grid's end 99% of the time, a fixed blend led by "
+        "the largest A) C3 and C2 are both within 1 mm all the time, a tie, and reflecting "
+        "zeta at the ends gives 76%.",
     ),
 )
 
