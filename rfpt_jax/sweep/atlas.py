@@ -120,20 +120,8 @@ def _claim(cfg: SweepConfig, out: Path, chunk: int) -> None:
     """``DIR/sweep.json``: the composite sweep's identity (as a plain sweep's)."""
     meta_path = out / "sweep.json"
     meta = {"digest": cfg.digest(), "chunk": chunk, "parts": True, "config": cfg.source}
-    if meta_path.exists():
-        try:
-            old = json.loads(meta_path.read_text())
-            if not isinstance(old, dict):
-                raise ValueError("not a JSON object")
-        except (ValueError, OSError) as e:
-            raise SweepConfigError(
-                f"{str(meta_path)!r} is corrupt ({run._reason(e)}); pass --force to discard "
-                "this sweep and start afresh"
-            ) from None
-        if old.get("digest") != meta["digest"]:
-            raise SweepConfigError(
-                f"--out {str(out)!r} holds a different sweep; choose a new DIR or pass --force"
-            )
+    old = run.read_sweep_meta(out, meta["digest"])
+    if old is not None:
         if old.get("chunk") != chunk:
             raise SweepConfigError(
                 f"--out {str(out)!r} was started with --chunk {old.get('chunk')}; resume it "

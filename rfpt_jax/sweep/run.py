@@ -381,6 +381,28 @@ class SweepPlan:
         return self._arrays
 
 
+def read_sweep_meta(out: Path, digest: str) -> dict[str, Any] | None:
+    """``OUT/sweep.json`` of a sweep started before (``None``: none yet), refused in one line
+    when it is corrupt or names another sweep than ``digest``."""
+    meta_path = out / "sweep.json"
+    if not meta_path.exists():
+        return None
+    try:
+        old = json.loads(meta_path.read_text())
+        if not isinstance(old, dict):
+            raise ValueError("not a JSON object")
+    except (ValueError, OSError) as e:
+        raise SweepConfigError(
+            f"{str(meta_path)!r} is corrupt ({_reason(e)}); pass --force to discard this "
+            "sweep and start afresh"
+        ) from None
+    if old.get("digest") != digest:
+        raise SweepConfigError(
+            f"--out {str(out)!r} holds a different sweep; choose a new DIR or pass --force"
+        )
+    return old
+
+
 def _reason(e: BaseException) -> str:
     text = str(e).splitlines()[0] if str(e) else ""
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
@@ -524,20 +546,8 @@ def prepare(
     meta = {"digest": plan_digest(cfg, points), "block": list(block), "config": cfg.source}
     for stale in out.glob("results.zarr.tmp-*"):  # an interrupted store build (we hold the lock)
         _remove(stale)
-    if meta_path.exists():
-        try:
-            old = json.loads(meta_path.read_text())
-            if not isinstance(old, dict):
-                raise ValueError("not a JSON object")
-        except (ValueError, OSError) as e:
-            raise SweepConfigError(
-                f"{str(meta_path)!r} is corrupt ({_reason(e)}); pass --force to discard this "
-                "sweep and start afresh"
-            ) from None
-        if old.get("digest") != meta["digest"]:
-            raise SweepConfigError(
-                f"--out {str(out)!r} holds a different sweep; choose a new DIR or pass --force"
-            )
+    old = read_sweep_meta(out, meta["digest"])
+    if old is not None:
         if old.get("block") != meta["block"]:
             raise SweepConfigError(
                 f"--out {str(out)!r} was started with blocks of {old.get('block')}; resume it "
