@@ -154,14 +154,32 @@ def _desired(law: Law, tracking: TrackingFn, law_state, meas, params, dt):
     return tr, r_d, law_state
 
 
-def _realized(plant: AbstractPlant, meas: Measurement, params) -> Callable[[Array], Array]:
-    """The true instantaneous response to the control the inverse model gives for ``r``."""
+def realized_response(
+    plant: AbstractPlant, meas: Measurement, params: Mapping[str, Any]
+) -> Callable[[Array], Array]:
+    """``r -> `` the true instantaneous response to the control the inverse model gives for
+    ``r``: the function a response-space transform (G2, G3) iterates on."""
+    model = model_params(plant, params)
 
     def f(r):
-        u = plant.inverse(meas.t, meas.x, r, model_params(plant, params))
+        u = plant.inverse(meas.t, meas.x, r, model)
         return plant.response(meas.t, plant_state(meas), u, params["plant"])
 
     return f
+
+
+def inferred_force(
+    plant: AbstractPlant, meas: Measurement, params: Mapping[str, Any]
+) -> Callable[[Array], Array]:
+    """``v -> `` the force the model infers from the plant's true response to force ``v``:
+    the function a force-space transform (G1) iterates on."""
+    model = model_params(plant, params)
+
+    def h(v):
+        r_true = plant.response(meas.t, plant_state(meas), v, params["plant"])
+        return plant.inverse(meas.t, meas.x, r_true, model)
+
+    return h
 
 
 def _law_and_transform_init(law: Law, tracking: TrackingFn, transform_init: Callable):
@@ -216,7 +234,7 @@ def response_rfpt(
         g = params["rfpt"][key]
         r, g_state = transform.update(g_state, r_d, meas.r_obs, g)
         u = plant.inverse(meas.t, meas.x, r, model_params(plant, params))
-        f = _realized(plant, meas, params)
+        f = realized_response(plant, meas, params)
         dG = local_contraction(lambda x: transform.step(x, r_d, f(x), g, state=g_state), r)
         info = ControlInfo(
             u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(r, g), aux=_aux(transform, g_state)
@@ -246,15 +264,12 @@ def force_rfpt(
     def update(state, meas, params, dt):
         law_state, g_state = state
         _, r_d, law_state = _desired(law, tracking, law_state, meas, params, dt)
-        u_appr = plant.inverse(meas.t, meas.x, r_d, model_params(plant, params))
-        h = plant.inverse(meas.t, meas.x, meas.r_obs, model_params(plant, params))
+        model = model_params(plant, params)
+        u_appr = plant.inverse(meas.t, meas.x, r_d, model)
+        h = plant.inverse(meas.t, meas.x, meas.r_obs, model)
         g = params["rfpt"][key]
         u, g_state = transform.update(g_state, u_appr, h, g)
-
-        def h_of(v):  # what the model makes of the plant's response to force v
-            r_true = plant.response(meas.t, plant_state(meas), v, params["plant"])
-            return plant.inverse(meas.t, meas.x, r_true, model_params(plant, params))
-
+        h_of = inferred_force(plant, meas, params)
         dG = local_contraction(lambda v: transform.step(v, u_appr, h_of(v), g, state=g_state), u)
         info = ControlInfo(
             u=u, r_d=r_d, r=r_d, dG=dG, gap=transform.gap(u, g), aux=_aux(transform, g_state)
@@ -416,7 +431,7 @@ def recalculated(
         if transform is None:
             return ControlInfo(u=u, r_d=r_d, r=r), new
         g = params["rfpt"][key]
-        f = _realized(plant, meas, params)
+        f = realized_response(plant, meas, params)
         if g3_output:
             dG = float("nan")  # no iteration: the deformation is taken afresh every cycle
             return ControlInfo(u=u, r_d=r_d, r=r, dG=dG), new

@@ -33,7 +33,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rfpt_jax.controllers import ControlInfo, Controller, Measurement, model_params, plant_state
+from rfpt_jax.controllers import (
+    ControlInfo,
+    Controller,
+    Measurement,
+    inferred_force,
+    realized_response,
+)
 from rfpt_jax.experiments.base import Experiment
 
 #: where each transform key acts (rfpt.py): G2 on the desired response, G1 on the force
@@ -42,18 +48,10 @@ STRUCTURES = {"G2": "response", "G1": "force"}
 
 def _sensitivity(exp: Experiment, structure: str, meas: Measurement, params, x):
     """``f'(x)`` of the true response to the transformed quantity ``x`` (shape ``(1,)``)."""
-    plant = exp.plant
-    model = model_params(plant, params)  # the model with what the controller knows (ch. 6: a, ω)
-
-    def response_space(r):  # G2: r -> realized response to the model's control for r
-        u = plant.inverse(meas.t, meas.x, r, model)
-        return plant.response(meas.t, plant_state(meas), u, params["plant"])
-
-    def force_space(v):  # G1: u -> the force the model infers from the realized response
-        r_true = plant.response(meas.t, plant_state(meas), v, params["plant"])
-        return plant.inverse(meas.t, meas.x, r_true, model)
-
-    f = response_space if structure == "response" else force_space
+    if structure == "response":  # G2: r -> realized response to the model's control for r
+        f = realized_response(exp.plant, meas, params)
+    else:  # G1: u -> the force the model infers from the realized response
+        f = inferred_force(exp.plant, meas, params)
     x = jax.lax.stop_gradient(jnp.reshape(x, (1,)))
     _, df = jax.jvp(lambda v: jnp.reshape(f(v), (1,)), (x,), (jnp.ones_like(x),))
     return df
