@@ -155,10 +155,7 @@ def run_parts(
     else:
         ds = parts[0]
     ds.attrs = _attrs(cfg, ds, names, timings)
-    tmp = out / f"results.zarr.tmp-{os.getpid()}"
-    run._remove(tmp)
-    ds.to_zarr(tmp, mode="w", consolidated=True, zarr_format=2)
-    os.replace(tmp, out / "results.zarr")
+    run.write_store(ds, out / "results.zarr")
     classes, counts = np.unique(ds.stability.values, return_counts=True)
     return AtlasPlan(cfg, out, {str(c): int(n) for c, n in zip(classes, counts, strict=True)})
 
@@ -173,17 +170,9 @@ def _attrs(cfg: SweepConfig, ds, names, timings) -> dict[str, Any]:
             total["compile_s"] += float(level.get("compile_s", 0.0) or 0.0)
     attrs: dict[str, Any] = {
         "complete": True,
-        "experiment": cfg.experiment,
-        "reference": cfg.reference or "",
-        "controller": ", ".join(names),
+        **run.store_attrs(cfg, ", ".join(names)),
         "controllers": list(names),
-        "config": json.dumps(cfg.source, default=str),
-        "tolerance": cfg.tolerance,
-        "window": list(cfg.window),
-        "horizon": cfg.horizon,
-        "dt_cycle": cfg.dt_cycle,
         "timings": json.dumps(total),
-        **run.provenance(),
     }
     if "computed" in ds:
         attrs["refine_levels"] = cfg.refine.levels

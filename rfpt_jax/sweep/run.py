@@ -329,6 +329,38 @@ def provenance() -> dict[str, Any]:
     }
 
 
+def store_attrs(cfg: SweepConfig, controller: str) -> dict[str, Any]:
+    """What a result store's attributes say of the sweep that wrote it (and the software)."""
+    return {
+        "experiment": cfg.experiment,
+        "reference": cfg.reference or "",
+        "controller": controller,
+        "config": json.dumps(cfg.source, default=str),
+        "tolerance": cfg.tolerance,
+        "window": list(cfg.window),
+        "horizon": cfg.horizon,
+        "dt_cycle": cfg.dt_cycle,
+        **provenance(),
+    }
+
+
+def _remove_store_temporaries(store: Path) -> None:
+    """Half-built copies of ``store`` left by an interrupted build (the caller holds the
+    sweep's lock, so none of them is being written)."""
+    for stale in store.parent.glob(f"{store.name}.tmp-*"):
+        _remove(stale)
+
+
+def write_store(ds: xr.Dataset, store: Path, **to_zarr: Any) -> None:
+    """Write ``ds`` as the zarr store ``store`` through a temporary beside it and one rename,
+    so a reader never sees a half-written store (zarr format 2: fixed-width strings and
+    consolidated metadata are part of its spec)."""
+    _remove_store_temporaries(store)
+    tmp = store.parent / f"{store.name}.tmp-{os.getpid()}"
+    ds.to_zarr(tmp, mode="w", consolidated=True, zarr_format=2, **to_zarr)
+    os.replace(tmp, store)
+
+
 #: the directory of per-block done-markers inside a sweep's ``--out``, and its lock file
 MARKS = "blocks_done"
 LOCK = ".lock"
@@ -544,8 +576,7 @@ def prepare(
     names = _result_vars(cfg)
     meta_path = out / "sweep.json"
     meta = {"digest": plan_digest(cfg, points), "block": list(block), "config": cfg.source}
-    for stale in out.glob("results.zarr.tmp-*"):  # an interrupted store build (we hold the lock)
-        _remove(stale)
+    _remove_store_temporaries(plan.store)
     old = read_sweep_meta(out, meta["digest"])
     if old is not None:
         if old.get("block") != meta["block"]:
@@ -565,25 +596,8 @@ def prepare(
         _remove(plan.marks)
         exp = cfg.exp
         ds, encoding = _template(cfg, exp, block, points)
-        ds.attrs.update(
-            {
-                "complete": False,
-                "experiment": cfg.experiment,
-                "reference": cfg.reference or "",
-                "controller": cfg.controller,
-                "config": json.dumps(cfg.source, default=str),
-                "tolerance": cfg.tolerance,
-                "window": list(cfg.window),
-                "horizon": cfg.horizon,
-                "dt_cycle": cfg.dt_cycle,
-                **provenance(),
-            }
-        )
-        tmp = out / f"results.zarr.tmp-{os.getpid()}"
-        # zarr format 2: fixed-width strings and consolidated metadata are part of its spec
-        ds.to_zarr(tmp, mode="w", encoding=encoding, consolidated=True, zarr_format=2,
-                   compute=False)  # fmt: skip
-        os.replace(tmp, plan.store)
+        ds.attrs.update({"complete": False, **store_attrs(cfg, cfg.controller)})
+        write_store(ds, plan.store, encoding=encoding, compute=False)
     if not plan.marks.is_dir():
         if not fresh:  # the data may be there, but nothing vouches for it
             log(f"{str(plan.marks)!r} is missing: recomputing every block")
