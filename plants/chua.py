@@ -91,6 +91,15 @@ class MatsumotoChua(AbstractPlant):
 
     state_names: ClassVar[tuple[str, ...]] = ("iL", "vC1", "vC2", "iLs", "vC1s", "vC2s")
     input_names: ClassVar[tuple[str, ...]] = ("i_u",)
+    #: the model names the master's parameters but models the slave circuit (3.5)
+    model_parameters: ClassVar[dict[str, str]] = {
+        "C1": "C1s",
+        "C2": "C2s",
+        "L": "Ls",
+        "G": "Gs",
+        "Ss": "Sss",
+        "Sb": "Sbs",
+    }
 
     def master_field(self, x: Array, params: Params) -> Array:
         """``(iL', vC1', vC2')`` of the master: ``vC2'`` is the nominal response."""

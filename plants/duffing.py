@@ -55,6 +55,12 @@ class Duffing(AbstractPlant):
     state_names: ClassVar[tuple[str, ...]] = ("x1", "x2", "y1", "y2")
     input_names: ClassVar[tuple[str, ...]] = ("u",)
     known_params: ClassVar[tuple[str, ...]] = ("a", "omega")  # the excitation (3.6)-(3.7)
+    #: the model describes the slave (3.7): y2' = -delta2 y2 + alpha2 y1 - beta2 y1^3 + ... + u
+    model_parameters: ClassVar[dict[str, str]] = {
+        "alpha": "alpha2",
+        "beta": "beta2",
+        "delta": "delta2",
+    }
 
     def master_acceleration(self, t: ArrayLike, x: Array, params: Params) -> Array:
         """``x2'`` of (3.6): what a sensor on the master reports as its acceleration."""

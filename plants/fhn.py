@@ -90,6 +90,15 @@ class FitzHughNagumo(AbstractPlant):
     state_names: ClassVar[tuple[str, ...]] = ("x1", "x2", "y1", "y2", "u")
     input_names: ClassVar[tuple[str, ...]] = ("v",)
     signal_names: ClassVar[tuple[str, ...]] = SIGNAL_NAMES
+    #: the model describes the slave neuron (3.2), phi_2 with a2 and y2' = b2 y1; the coupling
+    #: gc and the excitation are shared
+    model_parameters: ClassVar[dict[str, str]] = {
+        "a": "a2",
+        "b": "b2",
+        "gc": "gc",
+        "A_exct": "A_exct",
+        "f_exct": "f_exct",
+    }
 
     def excitation(self, t: ArrayLike, params: Params) -> tuple[Array, Array]:
         """``I(t)`` and ``I'(t)``."""

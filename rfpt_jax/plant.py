@@ -38,6 +38,10 @@ class AbstractPlant(eqx.Module):
     #: (:func:`rfpt_jax.controllers.model_params`), so ``params["model"]`` holds only what the
     #: model may get wrong and one setting moves plant and model alike
     known_params: ClassVar[tuple[str, ...]] = ()
+    #: ``{model parameter: true-plant parameter}`` where the model's names differ from the
+    #: plant's (the model of a master/slave pair describes the slave); ``None``: the same
+    #: names.  What the sweeps' ``mismatch`` axis moves (:mod:`rfpt_jax.sweep.mismatch`)
+    model_parameters: ClassVar[Mapping[str, str] | None] = None
 
     def __check_init__(self):
         if not self.state_names or not self.input_names:

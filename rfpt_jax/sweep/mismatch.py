@@ -10,12 +10,13 @@ for each model parameter with a true counterpart (:func:`model_pairs`).  ``p_tru
 point's plant value and ``p_model_default`` the point's model value, both after the other axes
 of the grid, so a ``plant.*`` or ``model.*`` axis combines with ``mismatch``.
 
-Which plant parameter is the truth behind a model parameter: the plant's own
-``model_parameters`` mapping (``{model name: plant name}``) where it declares one, else
-:data:`MODEL_OF_PLANT` for the plants of the thesis whose names differ (the model describes the
-*slave* of a master/slave pair), else the parameters of the same name.  A pair whose default
-values are equal is left alone: the model is exact there, and a ``plant.*`` axis on it (e.g.
-``plant.omega`` of ch. 6, which the model follows) must not drag the model away from it.
+Which plant parameter is the truth behind a model parameter: the plant's
+:attr:`~rfpt_jax.plant.AbstractPlant.model_parameters` (``{model name: plant name}``, declared
+by the thesis's master/slave plants, whose model describes the *slave*), else the parameter of
+the same name.  A pair whose default values are equal is left alone: the model is exact there,
+and a ``plant.*`` axis on it must not drag the model away from it.  What the controller knows
+exactly (:attr:`~rfpt_jax.plant.AbstractPlant.known_params`, e.g. ch. 6's excitation) is not
+in ``params["model"]`` at all.
 ``docs/atlas.md`` lists what ``mismatch`` moves for every experiment.
 """
 
@@ -27,16 +28,6 @@ from typing import Any
 import jax.numpy as jnp
 
 from rfpt_jax.experiments.base import Experiment
-
-#: ``{plant class: {model parameter: plant parameter}}`` where the names differ
-MODEL_OF_PLANT: dict[str, dict[str, str]] = {
-    # slave (3.7): y2' = -delta2 y2 + alpha2 y1 - beta2 y1^3 + a cos(omega t) + u
-    "Duffing": {"alpha": "alpha2", "beta": "beta2", "delta": "delta2", "a": "a", "omega": "omega"},
-    # slave neuron (3.2): phi_2 with a2, y2' = b2 y1; the coupling gc is shared
-    "FitzHughNagumo": {"a": "a2", "b": "b2", "gc": "gc", "A_exct": "A_exct", "f_exct": "f_exct"},
-    # slave circuit (3.5): the model names the master's parameters but models the slave
-    "MatsumotoChua": {"C1": "C1s", "C2": "C2s", "L": "Ls", "G": "Gs", "Ss": "Sss", "Sb": "Sbs"},
-}
 
 
 def _leaves(group: Any) -> bool:
@@ -53,9 +44,7 @@ def model_pairs(exp: Experiment) -> tuple[tuple[str, str], ...]:
     model, plant = params.get("model"), params.get("plant")
     if not (_leaves(model) and isinstance(plant, Mapping)):
         return ()
-    declared = getattr(exp.plant, "model_parameters", None)
-    if declared is None:
-        declared = MODEL_OF_PLANT.get(type(exp.plant).__name__)
+    declared = exp.plant.model_parameters
     if declared is None:
         declared = {k: k for k in model}
     pairs = []
