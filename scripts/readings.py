@@ -146,17 +146,17 @@ def sigma_sweep(out: Path) -> list[dict]:
             {"sensing.noise_std": sigma, "sensing.noise": noise, "sensing.beta": beta}
         )) else float("inf")  # fmt: skip
 
+    claims = get("ch5-fhn-noise").claims  # each claim's own rule decides (they read v only)
     entries = []
     for sigma in ds["sensing.noise_std"].values:
         sigma = float(sigma)
         r_none, r_f2, r_f1 = (at("rms_e1", sigma, 1.0, b) for b in (0.0, 0.5, 0.9))
         values = {
-            1: (at("max_abs_e1", sigma, 1.0, 0.0) / at("max_abs_e1", sigma, 0.0, 0.0), "> 10"),
-            5: (r_f1 / min(r_none, r_f2), "< 1"),
-            6: (r_f1 / r_f2, "< 0.5"),
+            1: at("max_abs_e1", sigma, 1.0, 0.0) / at("max_abs_e1", sigma, 0.0, 0.0),
+            5: r_f1 / min(r_none, r_f2),
+            6: r_f1 / r_f2,
         }
-        for k, (v, rule) in values.items():
-            limit = float(rule.split()[1])
+        for k, v in values.items():
             entries.append(
                 {
                     "experiment": "ch5-fhn-noise",
@@ -164,7 +164,7 @@ def sigma_sweep(out: Path) -> list[dict]:
                     "reading": f"noise-sigma-sweep-{sigma:.0e}",
                     "description": f"sensor noise sigma = {sigma:.0e} (sigma sweep)",
                     "measured": v,
-                    "holds": bool(v > limit if rule[0] == ">" else v < limit),
+                    "holds": bool(claims[k].holds(v, {})),
                 }
             )
     return entries
