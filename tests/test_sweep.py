@@ -308,17 +308,39 @@ def test_cli_missing_file_and_report_of_nothing(tmp_path, capsys):
     assert "no results.zarr" in capsys.readouterr().err
 
 
+def _g2_classes(raw: dict, *, split_state: bool, y1: float | None = None) -> np.ndarray:
+    """Stability classes of a sweep config (dict), optionally with the slave's initial
+    position ``y1`` moved (one extra axis of one value)."""
+    import jax.numpy as jnp
+
+    raw = {**raw, "grid": dict(raw["grid"])}
+    if y1 is not None:
+        raw["grid"]["initial_state.y1"] = {"values": [y1]}
+    cfg = sweep.parse_config(raw)
+    n = int(np.prod(cfg.shape))
+    cols = [jnp.asarray(c) for c in sweep.block_columns(cfg, tuple(slice(None) for _ in cfg.axes), n)]
+    m, _ = sweep.batch_function(cfg, split_state=split_state)(cols)
+    return sweep.metrics_to_arrays(m, cfg, ["e1", "e2"])["stability"]
+
+
 def test_ch6_g2_sweep_classes_regression(tmp_path):
     """The README's ch. 6 G2 sweep (450 points, 20 s): class counts and the thesis point's RMS
-    as before the lean engine (issue 14), so engine work cannot silently move the classes."""
-    cfg = sweep.load_config(Path(__file__).resolve().parents[1] / "sweeps" / "ch6-duffing-g2.toml")
+    in the sweep's per-component layout, and against the vector layout (the engine before
+    issue 14, whose results it keeps to the bit): every point keeps its class except points
+    whose class the vector layout itself changes when the slave's initial position moves by
+    one ulp.  Rounding decides those: XLA:CPU contracts multiply-adds into FMAs as its fusion
+    allows, so any change to the fused code moves last bits, which grow on chaotic points."""
+    import tomllib
+
+    path = Path(__file__).resolve().parents[1] / "sweeps" / "ch6-duffing-g2.toml"
+    cfg = sweep.load_config(path)
     plan = sweep.run_sweep(cfg, tmp_path / "g2", devices=None)
     assert sweep.class_counts(plan) == {
-        "bounded": 68,
-        "chattering": 13,
+        "bounded": 66,
+        "chattering": 14,
         "converged": 48,
         "diverged": 64,
-        "false_fixed_point": 257,
+        "false_fixed_point": 258,
     }
     ds = xr.open_zarr(plan.store)
     at = dict(zip([a.name for a in cfg.axes], (1e-2, -100.0, 5.0), strict=True))
@@ -326,10 +348,24 @@ def test_ch6_g2_sweep_classes_regression(tmp_path):
     assert str(point.stability.values) == "converged"
     assert float(point.rms_e1) == pytest.approx(EXP_G2_THESIS_RMS_E1, rel=1e-9)
 
+    raw = tomllib.loads(path.read_text())
+    split = np.asarray(ds.stability.values).ravel()
+    vector = _g2_classes(raw, split_state=False)
+    assert dict(zip(*np.unique(vector, return_counts=True), strict=True)) == {
+        "bounded": 68, "chattering": 13, "converged": 48, "diverged": 64, "false_fixed_point": 257
+    }  # fmt: skip
+    y1 = float(EXP.params["initial_state"]["y1"])
+    moved = [_g2_classes(raw, split_state=False, y1=np.nextafter(y1, s)) for s in (-np.inf, np.inf)]
+    rounding_decided = (moved[0] != vector) | (moved[1] != vector)
+    changed = split != vector
+    assert changed.sum() <= 3 and 0 < rounding_decided.sum() <= 5
+    assert np.all(rounding_decided[changed]), np.nonzero(changed & ~rounding_decided)
+
 
 def test_lean_sweep_metrics_equal_the_full_engine():
     """The sweep accumulates only the metrics it stores; each equals the full engine's to the
-    bit, and the opt-in per-component layout agrees to rounding on contractive points."""
+    bit (in the same, vector layout), and the sweep's per-component layout agrees to rounding
+    on contractive points."""
     import jax.numpy as jnp
 
     from rfpt_jax.experiments.base import run_loop
@@ -344,8 +380,8 @@ def test_lean_sweep_metrics_equal_the_full_engine():
         }
     )  # fmt: skip
     cols = [jnp.asarray(c) for c in sweep.block_columns(cfg, (slice(0, 4), slice(0, 2)), 8)]
-    lean, _ = sweep.batch_function(cfg)(cols)
-    split, _ = sweep.batch_function(cfg, split_state=True)(cols)
+    lean, _ = sweep.batch_function(cfg, split_state=False)(cols)
+    split, _ = sweep.batch_function(cfg)(cols)
     controller = EXP.controllers["C6"]()
     base = as_arrays(EXP.params)
 

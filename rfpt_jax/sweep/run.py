@@ -134,14 +134,18 @@ SWEEP_METRICS = frozenset(
 
 
 def batch_function(
-    cfg: SweepConfig, devices: Sequence[Any] | None = None, *, split_state: bool = False
+    cfg: SweepConfig, devices: Sequence[Any] | None = None, *, split_state: bool = True
 ) -> Callable:
     """``f(columns) -> (Metrics, {name: array})`` for a batch (columns: one array per axis).
 
-    ``split_state=True`` runs the engine's per-component layout (:func:`rfpt_jax.simulate`),
-    faster under a wide batch but not bit-identical: XLA fuses it differently, and on the
-    chattering and false-fixed-point points, where rounding differences grow, a few classes
-    of the ch. 6 G2 sweep change; so the sweep's default stays the vector layout.
+    ``split_state`` (default) runs the engine's per-component layout (:func:`rfpt_jax.simulate`):
+    under a wide batch every component is a contiguous array, 1.4-1.8x faster than the vector
+    layout on ch. 6.  The two agree to rounding, not to the bit (XLA:CPU forms FMAs as its
+    fusion allows); on the README's ch. 6 G2 sweep 2 of 450 points change class, both points
+    whose class the vector layout itself changes when the initial state moves by one ulp
+    (``tests/test_sweep.py``).  ``split_state=False`` gives the vector layout, bit-identical to
+    the sweeps before issue 14.  Either layout is bit-identical across batch widths and
+    device counts.
 
     The dict holds the experiment's ``final_metrics`` of each point's final state (e.g. the
     stopping distance of ch. 12), empty when it has none, and with ``cfg.theory`` the
@@ -205,10 +209,15 @@ def metrics_to_arrays(
     m, cfg: SweepConfig, error_names: Sequence[str], finals: Mapping[str, Any] | None = None
 ) -> dict[str, np.ndarray]:
     """Metric arrays of a batch (numpy, flat), the experiment's final-state metrics and the
-    stability class."""
-    count = np.asarray(m.count)
+    stability class.  Computed in numpy: ``Metrics.rms`` in ``jax.numpy`` would compile a
+    handful of small XLA kernels on a sweep's first block (about 0.3 s on 2 cores)."""
+    m = type(m)(*(np.asarray(v) for v in m))
+    count = m.count
     has = count > 0
-    rms = np.where(has[:, None], np.asarray(m.rms), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rms = np.sqrt(m.sum_sq / np.maximum(count, 1)[:, None].astype(m.sum_sq.dtype))
+    rms = np.where(m.diverged[:, None], np.inf, rms)  # as Metrics.rms: inf once diverged
+    rms = np.where(has[:, None], rms, np.nan)
     mx = np.where(has[:, None], np.asarray(m.max_abs), np.nan)
     out: dict[str, np.ndarray] = {}
     for i, en in enumerate(error_names):
