@@ -265,6 +265,17 @@ def _integrate_packed(plant, integrator, params, t0, dt, x, u):
     return sol.ys[-1], sol.result == diffrax.RESULTS.successful
 
 
+def _select(pred, a, b):
+    """``jnp.where(pred, a, b)`` for a scalar ``pred`` as one ``lax.select``: ``jnp.where`` is a
+    jitted wrapper, and tracing it about 20 times per loop body adds ~20 ms to every sweep's
+    start-up (a cached sweep's whole start-up is ~0.5 s)."""
+    a, b = jnp.asarray(a), jnp.asarray(b)
+    dtype = jnp.result_type(a, b)
+    shape = jnp.broadcast_shapes(a.shape, b.shape)
+    a, b = (jnp.broadcast_to(v.astype(dtype), shape) for v in (a, b))
+    return jax.lax.select(jnp.broadcast_to(pred, shape), a, b)
+
+
 def _zero_non_finite(tree):
     return jax.tree.map(lambda g: jnp.where(jnp.isfinite(g), g, jnp.zeros_like(g)), tree)
 
@@ -412,7 +423,7 @@ def simulate(
             & jnp.all(jnp.isfinite(r_obs_new))
         )
         alive = ~m.diverged & finite
-        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(alive, a, b), new, old)  # noqa: E731
+        keep = lambda new, old: jax.tree.map(lambda a, b: _select(alive, a, b), new, old)  # noqa: E731
         xs_next, c_next, r_obs_next, u_applied = keep(
             (xs_new, c_new, r_obs_new, info.u), (xs, c_state, r_obs, u_prev)
         )
@@ -421,33 +432,31 @@ def simulate(
         newly_diverged = ~m.diverged & ~finite
         dG = jnp.asarray(info.dG, dtype=x.dtype)
         if "chatter" in want:
-            buf_next = jnp.where(
+            buf_next = _select(
                 alive & started, chatter_beta * buf + jnp.sum(u_prev * u_applied), buf
             )
         else:  # the detector's buffer is only read by the chattering count
             buf_next = buf
         upd = {
-            "sum_sq": lambda: m.sum_sq + jnp.where(in_window, e * e, 0.0),
-            "max_abs": lambda: jnp.where(in_window, jnp.maximum(m.max_abs, jnp.abs(e)), m.max_abs),
+            "sum_sq": lambda: m.sum_sq + _select(in_window, e * e, 0.0),
+            "max_abs": lambda: _select(in_window, jnp.maximum(m.max_abs, jnp.abs(e)), m.max_abs),
             "count": lambda: m.count + in_window.astype(int),
             "diverged": lambda: m.diverged | ~finite,
-            "diverged_at": lambda: jnp.where(newly_diverged, t, m.diverged_at),
+            "diverged_at": lambda: _select(newly_diverged, t, m.diverged_at),
             "solver_failures": lambda: m.solver_failures + (~ok).astype(int),
-            "max_abs_dG": lambda: jnp.where(in_window, jnp.fmax(m.max_abs_dG, dG), m.max_abs_dG),
+            "max_abs_dG": lambda: _select(in_window, jnp.fmax(m.max_abs_dG, dG), m.max_abs_dG),
             "noncontractive": lambda: m.noncontractive + (in_window & (dG >= 1.0)).astype(int),
             "chatter": lambda: m.chatter + (in_window & (buf_next < 0.0)).astype(int),
-            "gap_final": lambda: jnp.where(
-                alive, jnp.asarray(info.gap, dtype=x.dtype), m.gap_final
-            ),
-            "max_abs_u": lambda: jnp.where(
+            "gap_final": lambda: _select(alive, jnp.asarray(info.gap, dtype=x.dtype), m.gap_final),
+            "max_abs_u": lambda: _select(
                 in_window, jnp.maximum(m.max_abs_u, jnp.max(jnp.abs(u_applied))), m.max_abs_u
             ),
             "sum_sq_u": lambda: (
-                m.sum_sq_u + jnp.where(in_window, jnp.sum(u_applied * u_applied), 0.0)
+                m.sum_sq_u + _select(in_window, jnp.sum(u_applied * u_applied), 0.0)
             ),
             "sum_reversal": lambda: (
                 m.sum_reversal
-                + jnp.where(in_window & started, jax.nn.relu(-jnp.sum(u_prev * u_applied)), 0.0)
+                + _select(in_window & started, jax.nn.relu(-jnp.sum(u_prev * u_applied)), 0.0)
             ),
         }
         # an unselected metric is carried unchanged (XLA drops it from the loop)

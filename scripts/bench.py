@@ -14,7 +14,11 @@ observed at the end of each 1 ms cycle) on the same ``A x K`` grid around the th
 * ``fused``    a minimal hand-written JAX loop of the same computation (:func:`fused_c6`: the
                same Tsit5 x2 substeps, the same controller, the window RMS of ``e1`` and
                nothing else), vmapped and split over the same devices: the honest measure of
-               the engine's overhead (``ratio_fused`` = project / fused);
+               the engine's overhead (``ratio_fused`` = project / fused).  Its master
+               (``x1, x2``) depends on no swept value, so under ``vmap`` it stays one
+               unbatched trajectory, integrated once per batch instead of once per point;
+               ``fused/pt`` (``fused_per_point``, ``ratio_fused_per_point``) is the same loop
+               with the master carried per point, as the engine carries every state;
 * ``scipy``    the way it is done by hand: a Python loop over cycles, one point at a time, one
                ``scipy.integrate.solve_ivp`` (RK45, ``max_step = dt/2``) per cycle, on a small
                sample of points; its rate per point is extrapolated to the grid (a loop over
@@ -344,6 +348,7 @@ def fused_c6(
     substeps: int,
     window: tuple[float, float],
     devices: list[Any] | None = None,
+    shared_master: bool = True,
 ):
     """A minimal hand-written JAX loop of the same C6 computation, ``f(A, K) -> rms_e1``.
 
@@ -353,6 +358,10 @@ def fused_c6(
     ``y2'`` at the cycle end) and the window RMS of ``e1``, nothing else: no divergence guard,
     no other metrics, every constant but ``A`` and ``K`` folded in.  Vmapped over points and,
     with several ``devices``, split over them.  Returns the jitted function.
+
+    ``shared_master``: the master's state starts unbatched (``jnp.zeros_like(A)`` under
+    ``vmap`` is one constant, not a batch), and nothing batched reaches it, so XLA integrates
+    it once per batch; ``False`` starts it from ``0 * A``, one master per point.
     """
     p = {k: float(v) for k, v in params["plant"].items()}
     m = {k: float(v) for k, v in params["model"].items()}
@@ -406,7 +415,7 @@ def fused_c6(
             w = (t >= t_start) & (t <= t_end)
             return x_new, r, r_obs_new, sq + jnp.where(w, e * e, 0.0), cnt + w.astype(cnt.dtype)
 
-        zero = jnp.zeros_like(A)
+        zero = jnp.zeros_like(A) if shared_master else 0.0 * A
         x = tuple(zero + v for v in x0)
         c0 = (x, zero, slave(0.0, x, 0.0), zero, zero)
         _, _, _, sq, cnt = jax.lax.fori_loop(0, n_cycles, cycle, c0)
@@ -472,7 +481,16 @@ def run_project(
 
 
 def run_fused(
-    exp, A: np.ndarray, K: np.ndarray, *, n_cycles, window, chunk, devices, repeats: int = 1
+    exp,
+    A: np.ndarray,
+    K: np.ndarray,
+    *,
+    n_cycles,
+    window,
+    chunk,
+    devices,
+    repeats: int = 1,
+    shared_master: bool = True,
 ) -> dict[str, Any]:
     """:func:`fused_c6` on the points ``(A, K)`` in blocks of ``chunk`` (padded to a multiple
     of the devices, like the sweep); the fastest of ``repeats`` runs, and ``rms_e1``."""
@@ -480,9 +498,8 @@ def run_fused(
     n = A.size
     size = min(chunk, n)
     size = -(-size // len(devices)) * len(devices)
-    fn = fused_c6(
-        exp.params, n_cycles=n_cycles, dt=dt, substeps=substeps, window=window, devices=devices
-    )
+    fn = fused_c6(exp.params, n_cycles=n_cycles, dt=dt, substeps=substeps, window=window,
+                  devices=devices, shared_master=shared_master)  # fmt: skip
     blocks = []
     for i in range(0, n, size):
         a, k = A[i : i + size], K[i : i + size]
@@ -573,7 +590,7 @@ def sizes_table(
         A, K = (g.ravel() for g in np.meshgrid(a_values, k_values, indexing="ij"))
         toml_path = out / f"sizes_{n}.toml"
         toml_path.write_text(sweep_source(a_values, k_values, horizon, window))
-        proj_s, fused_s, compile_s, proj = np.inf, np.inf, None, None
+        proj_s, fused_s, per_point_s, compile_s, proj = np.inf, np.inf, np.inf, None, None
         for _ in range(repeats):
             sweep_dir = out / f"sizes_{n}_sweep"
             if sweep_dir.exists():
@@ -584,6 +601,9 @@ def sizes_table(
             fused = run_fused(exp, A, K, n_cycles=n_cycles, window=window, chunk=max(chunk, n),
                               devices=devices)  # fmt: skip
             fused_s = min(fused_s, fused["run_s"])
+            per_point = run_fused(exp, A, K, n_cycles=n_cycles, window=window, devices=devices,
+                                  chunk=max(chunk, n), shared_master=False)  # fmt: skip
+            per_point_s = min(per_point_s, per_point["run_s"])
         shutil.rmtree(out / f"sizes_{n}_sweep", ignore_errors=True)
         points = A.size
         ok = proj["contractive"] & np.isfinite(proj["rms_e1"])
@@ -594,6 +614,8 @@ def sizes_table(
             "project_cycles_per_s": points * n_cycles / proj_s,
             "fused_cycles_per_s": points * n_cycles / fused_s,
             "ratio_fused": fused_s / proj_s,
+            "fused_per_point_cycles_per_s": points * n_cycles / per_point_s,
+            "ratio_fused_per_point": per_point_s / proj_s,
             "project_run_s": proj_s,
             "fused_run_s": fused_s,
             "project_compile_s_first": compile_s,
@@ -601,7 +623,9 @@ def sizes_table(
         }
         print(
             f"{points:9d} points: project {row['project_cycles_per_s']:10.3g}  fused "
-            f"{row['fused_cycles_per_s']:10.3g}  ratio {row['ratio_fused']:.3f}  "
+            f"{row['fused_cycles_per_s']:10.3g}  ratio {row['ratio_fused']:.3f}  fused/pt "
+            f"{row['fused_per_point_cycles_per_s']:10.3g}  "
+            f"ratio {row['ratio_fused_per_point']:.3f}  "
             f"(|rms_e1 diff| {_g(row['max_abs_diff_rms_e1'])})",
             flush=True,
         )
@@ -690,6 +714,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     A_all, K_all = (g.ravel() for g in np.meshgrid(a_values, k_values, indexing="ij"))
     fused = run_fused(exp, A_all, K_all, n_cycles=n_cycles, window=window, chunk=chunk,
                       devices=devices)  # fmt: skip
+    per_point = run_fused(exp, A_all, K_all, n_cycles=n_cycles, window=window, chunk=chunk,
+                          devices=devices, shared_master=False)  # fmt: skip
     fdiff = np.abs(proj["rms_e1"] - fused["rms_e1"])[
         proj["contractive"] & np.isfinite(proj["rms_e1"])
     ]
@@ -751,6 +777,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "ratio_fused": project_rate / fused["cycles_per_s"],
         "fused_run_s": fused["run_s"],
         "fused_compile_s": fused["compile_s"],
+        "fused_per_point_cycles_per_s": per_point["cycles_per_s"],
+        "ratio_fused_per_point": project_rate / per_point["cycles_per_s"],
+        "fused_per_point_run_s": per_point["run_s"],
         "fused_max_abs_diff_rms_e1": float(fdiff.max()) if fdiff.size else None,
         "scipy_cycles_per_s": scipy_rate,
         "ratio_numpy": project_rate / numpy_rate,
@@ -802,6 +831,7 @@ def print_table(r: dict[str, Any]) -> None:
     rows = [
         ("project", r["project_cycles_per_s"], r["points"], r["project_run_s"]),
         ("fused", r["fused_cycles_per_s"], r["points"], r["fused_run_s"]),
+        ("fused/pt", r["fused_per_point_cycles_per_s"], r["points"], r["fused_per_point_run_s"]),
         ("numpy", r["numpy_cycles_per_s"], r["numpy_points"], r["numpy_s"]),
         ("scipy", r["scipy_cycles_per_s"], r["scipy_points"], r["scipy_s"]),
     ]

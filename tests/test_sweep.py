@@ -318,7 +318,8 @@ def _g2_classes(raw: dict, *, split_state: bool, y1: float | None = None) -> np.
         raw["grid"]["initial_state.y1"] = {"values": [y1]}
     cfg = sweep.parse_config(raw)
     n = int(np.prod(cfg.shape))
-    cols = [jnp.asarray(c) for c in sweep.block_columns(cfg, tuple(slice(None) for _ in cfg.axes), n)]
+    whole = tuple(slice(None) for _ in cfg.axes)
+    cols = [jnp.asarray(c) for c in sweep.block_columns(cfg, whole, n)]
     m, _ = sweep.batch_function(cfg, split_state=split_state)(cols)
     return sweep.metrics_to_arrays(m, cfg, ["e1", "e2"])["stability"]
 
@@ -399,3 +400,14 @@ def test_lean_sweep_metrics_equal_the_full_engine():
     assert ok.sum() >= 2
     np.testing.assert_allclose(np.asarray(split.rms)[ok], np.asarray(ref.rms)[ok], rtol=1e-12)
     np.testing.assert_array_equal(np.asarray(split.diverged), np.asarray(ref.diverged))
+
+
+def test_use_all_cpu_cores_adds_only_the_flags_the_user_has_not_set(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3 --xla_dump_to=x")
+    sweep.use_all_cpu_cores()
+    flags = os.environ["XLA_FLAGS"].split()
+    assert flags[:2] == ["--xla_force_host_platform_device_count=3", "--xla_dump_to=x"]
+    assert "--xla_cpu_copy_insertion_use_region_analysis=true" in flags
+    assert len(flags) == len(sweep.run.cpu_flags()) + 1
+    sweep.use_all_cpu_cores()  # idempotent
+    assert os.environ["XLA_FLAGS"].split() == flags
