@@ -12,11 +12,17 @@ compiling them again.  The directory is, in this order:
 JAX keys each entry by the computation, the compile options, the devices and the jax/jaxlib
 versions, so a stale entry is never used; deleting the directory is always safe.  A cache that
 cannot be created (read-only home) is skipped silently: it only saves time.
+
+:func:`gc_paused` is the other half of a fast start: the sweep and ``rfpt run`` trace and
+compile with Python's garbage collector paused.
 """
 
 from __future__ import annotations
 
+import gc
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import jax
@@ -51,3 +57,19 @@ def enable_compilation_cache() -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off while JAX traces, lowers and compiles a loop.
+
+    Tracing creates some 10^5 small objects, and the collections they trigger took a third of
+    a cached sweep's start-up (tracing the README's G2 sweep: 0.40 s -> 0.28 s).  Memory is
+    still freed by reference counting; cycles are collected once the collector is back on."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()

@@ -43,3 +43,21 @@ def test_cli_fills_the_cache(tmp_path, command):
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert any((tmp_path / "cache").iterdir())  # the compiled sweep was written there
+
+
+def test_gc_paused_restores_the_collector():
+    import gc
+
+    from rfpt_jax.compile_cache import gc_paused
+
+    assert gc.isenabled()
+    with gc_paused():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with gc_paused():
+            pass
+        assert not gc.isenabled()  # a caller's choice is kept
+    finally:
+        gc.enable()

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rfpt_jax.chatter import summarize
+from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.controllers import Controller
 from rfpt_jax.loop import FixedStep, SimResult, simulate
 from rfpt_jax.params import as_arrays, set_path
@@ -356,7 +357,8 @@ def _compile(exp: Experiment, name: str, settings: Settings, save: bool, p: Any)
             save_every=settings.save_every,
         )
 
-    return jax.jit(run).lower(p).compile()
+    with gc_paused():
+        return jax.jit(run).lower(p).compile()
 
 
 def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -> dict[str, Any]:

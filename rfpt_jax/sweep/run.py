@@ -42,6 +42,7 @@ import xarray as xr
 import zarr
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.config import DEFAULTS
 from rfpt_jax.experiments.base import run_loop
 from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
@@ -768,7 +769,8 @@ def _run_local(cfg, plan, devices, progress, compiled: dict | None = None) -> Sw
     if todo and compiled is not None and key in compiled:
         fn = compiled[key]
     elif todo:
-        fn = fn.lower(cols).compile()
+        with gc_paused():
+            fn = fn.lower(cols).compile()
         compile_s = time.perf_counter() - t0
         if compiled is not None:
             compiled[key] = fn
