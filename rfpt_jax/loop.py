@@ -280,14 +280,15 @@ def _zero_non_finite(tree):
     return jax.tree.map(lambda g: jnp.where(jnp.isfinite(g), g, jnp.zeros_like(g)), tree)
 
 
-def _guarded_step(plant, integrator):
-    """One held-input cycle plus the observed response, with NaN-safe reverse mode.
+def _cycle_step(plant, integrator, nan_safe_vjp=True):
+    """One held-input cycle plus the observed response: ``step(params, t, dt, x, u) ->
+    (x_new, r_obs, ok)``, with NaN-safe reverse mode unless ``nan_safe_vjp`` is false.
 
-    When a point diverges inside a cycle its overflowed result is discarded by ``jnp.where``,
-    but the backward pass still multiplies a zero cotangent by the infinite Jacobian of that
-    cycle (``0 * inf = nan``).  The custom VJP zeroes non-finite input cotangents, so a diverged
-    point contributes nothing instead of NaN.  (Forward mode does not go through diffrax's
-    solvers in any case.)
+    When a point diverges inside a cycle its overflowed result is discarded by the guard's
+    select, but the backward pass still multiplies a zero cotangent by the infinite Jacobian
+    of that cycle (``0 * inf = nan``).  The custom VJP zeroes non-finite input cotangents, so a
+    diverged point contributes nothing instead of NaN.  (Forward mode does not go through
+    diffrax's solvers in any case.)  The forward computation is the same either way.
     """
 
     def step(params, t, dt, x, u):
@@ -295,10 +296,13 @@ def _guarded_step(plant, integrator):
         r_obs = vector(plant.response(t + dt, _pack(x_new), u, params["plant"]), "plant.response")
         return (x_new, r_obs), ok
 
-    @jax.custom_vjp
-    def guarded(params, t, dt, x, u):
+    def plain(params, t, dt, x, u):
         (x_new, r_obs), ok = step(params, t, dt, x, u)
         return x_new, r_obs, ok
+
+    if not nan_safe_vjp:
+        return plain
+    guarded = jax.custom_vjp(plain)
 
     def fwd(params, t, dt, x, u):
         (x_new, r_obs), vjp, ok = jax.vjp(step, params, t, dt, x, u, has_aux=True)
@@ -331,6 +335,7 @@ def simulate(
     metrics: Collection[str] | None = None,
     unroll: int = 1,
     split_state: bool = False,
+    nan_safe_vjp: bool = True,
 ) -> SimResult:
     """Run the closed loop for ``n_cycles`` cycles of ``dt_cycle`` seconds.
 
@@ -365,6 +370,11 @@ def simulate(
     narrow batch (four scalar operations for one vector one).  The arithmetic is the same but
     XLA fuses it differently, so results agree to rounding, not to the last bit (on a
     chattering or unstable point rounding differences grow, as between any two builds).
+    ``nan_safe_vjp``: each cycle's integration carries a custom VJP that zeroes non-finite
+    cotangents, so a gradient through a batch with a diverging point is not NaN
+    (:func:`_cycle_step`).  The forward computation is the same without it (bit for bit), and
+    under ``vmap`` it costs ~0.15 s of tracing, so the sweep, which never differentiates,
+    turns it off; a gradient through ``nan_safe_vjp=False`` may be NaN where a point diverges.
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:
@@ -379,7 +389,7 @@ def simulate(
         raise ValueError(f"unknown metrics {unknown}; known: {sorted(ALL_METRICS)}")
     if unroll < 1:
         raise ValueError(f"unroll must be a positive number of cycles, got {unroll}")
-    step = _guarded_step(plant, integrator)
+    step = _cycle_step(plant, integrator, nan_safe_vjp)
     x0 = vector(jnp.asarray(initial_state, dtype=float), "initial_state", nx)
     dt = jnp.asarray(dt_cycle, dtype=float)
     t_start, t_end = (-jnp.inf, jnp.inf) if window is None else window

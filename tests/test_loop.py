@@ -402,6 +402,28 @@ def test_gradient_finite_at_diverged_point():
     assert bool(jnp.isfinite(g))
 
 
+def test_without_the_nan_safe_vjp_the_forward_run_is_the_same_and_its_gradient_nan():
+    # the sweep turns the custom VJP off (it never differentiates): the forward computation is
+    # bit for bit the same, and the gradient through the diverging cycle shows what it is for
+    safe, plain = run_fn("C6", 3, save=False), run_fn("C6", 3, save=False, nan_safe_vjp=False)
+    Bs, Ks = jnp.array([1.0, -1.0]), jnp.array([-100.0, -1e12])  # the second point diverges
+    batch = [
+        jax.jit(jax.vmap(lambda B, K, r=r: r(with_g2(PARAMS, A=f64(1e-2), B=B, K=K)).metrics))(
+            Bs, Ks
+        )
+        for r in (safe, plain)
+    ]
+    for a, b in zip(*batch, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert np.asarray(batch[0].diverged).tolist() == [False, True]
+
+    def loss(run, A):
+        return run(with_g2(PARAMS, A=A, B=f64(-1.0), K=f64(-1e12))).metrics.sum_sq[0]
+
+    assert bool(jnp.isfinite(jax.jit(jax.grad(lambda A: loss(safe, A)))(f64(1e-2))))
+    assert not bool(jnp.isfinite(jax.jit(jax.grad(lambda A: loss(plain, A)))(f64(1e-2))))
+
+
 def test_metrics_rms_of_vmapped_result():
     # each batch member is divided by its own count; the diverged member's RMS is inf, not the
     # RMS of its few samples before the divergence (nor 0)

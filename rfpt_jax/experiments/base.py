@@ -319,6 +319,7 @@ def run_loop(
     checkpoint: int = 0,
     metrics: Collection[str] | None = None,
     split_state: bool = False,
+    nan_safe_vjp: bool = True,
 ) -> SimResult:
     """:func:`simulate` of ``controller`` on the experiment's plant, from its initial state,
     with its tracking errors and ``substeps`` fixed Tsit5 steps per cycle (traceable in ``p``:
@@ -338,6 +339,7 @@ def run_loop(
         checkpoint=checkpoint,
         metrics=metrics,
         split_state=split_state,
+        nan_safe_vjp=nan_safe_vjp,
     )
 
 

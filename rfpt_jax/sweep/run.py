@@ -207,6 +207,7 @@ def batch_function(
             window=cfg.window,
             metrics=metrics,
             split_state=split_state,
+            nan_safe_vjp=False,  # a sweep never differentiates: ~0.15 s less tracing
         )
 
     def one(values):
