@@ -41,9 +41,11 @@ so ``max_abs_diff_rms_e1_all_points`` is large there and means nothing.
     python scripts/bench.py --platform gpu [--sizes ...] --out DIR
 
 ``--sizes`` measures the project's sweep (``run_sweep`` into a zarr store, its default
-4096-point blocks) against the fused loop at each batch size, interleaved and repeated
+4096-point blocks) against the fused loops at each batch size, interleaved and repeated
 (``--repeats``, the fastest of each kept), and writes the table to ``DIR/bench.json``
-(``sizes``).  ``--platform gpu`` runs that table on the GPU in float64 (default sizes up to
+(``sizes``), with ``engine_cycles_per_s``: the sweep's compiled batch function alone, so that
+``storage_share`` is the part of the sweep's ``run_s`` spent storing and verifying blocks.
+``--platform gpu`` runs that table on the GPU in float64 (default sizes up to
 10**6 points); without a GPU it says so in one line and exits 2.
 
 ``--points N`` sweeps an ``N``-point grid (a scale test: short horizon, chunked, bounded
@@ -480,6 +482,30 @@ def run_project(
     }
 
 
+def run_engine(toml_path: Path, chunk: int, devices: list[Any], repeats: int) -> float:
+    """Seconds of the sweep's compiled batch function alone (``sweep.batch_function``: the
+    same blocks, padded the same way), without the store: the fastest of ``repeats``.  The
+    project's ``run_s`` minus this is what storing and verifying the blocks costs."""
+    from rfpt_jax.sweep import batch_function, block_columns, load_config
+
+    cfg = load_config(toml_path)
+    n = int(np.prod(cfg.shape))
+    size = -(-min(chunk, n) // len(devices)) * len(devices)
+    flat = np.arange(n)
+    blocks = [
+        [jnp.asarray(c) for c in block_columns(cfg, (slice(i, i + size),), size, points=flat)]
+        for i in range(0, n, size)
+    ]
+    fn = batch_function(cfg, devices).lower(blocks[0]).compile()
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for cols in blocks:
+            jax.block_until_ready(fn(cols))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def run_fused(
     exp,
     A: np.ndarray,
@@ -605,6 +631,7 @@ def sizes_table(
                                   chunk=max(chunk, n), shared_master=False)  # fmt: skip
             per_point_s = min(per_point_s, per_point["run_s"])
         shutil.rmtree(out / f"sizes_{n}_sweep", ignore_errors=True)
+        engine_s = run_engine(toml_path, chunk, devices, repeats)
         points = A.size
         ok = proj["contractive"] & np.isfinite(proj["rms_e1"])
         diff = np.abs(proj["rms_e1"] - fused["rms_e1"])[ok]
@@ -616,6 +643,8 @@ def sizes_table(
             "ratio_fused": fused_s / proj_s,
             "fused_per_point_cycles_per_s": points * n_cycles / per_point_s,
             "ratio_fused_per_point": per_point_s / proj_s,
+            "engine_cycles_per_s": points * n_cycles / engine_s,
+            "storage_share": 1.0 - engine_s / proj_s,
             "project_run_s": proj_s,
             "fused_run_s": fused_s,
             "project_compile_s_first": compile_s,
@@ -625,8 +654,8 @@ def sizes_table(
             f"{points:9d} points: project {row['project_cycles_per_s']:10.3g}  fused "
             f"{row['fused_cycles_per_s']:10.3g}  ratio {row['ratio_fused']:.3f}  fused/pt "
             f"{row['fused_per_point_cycles_per_s']:10.3g}  "
-            f"ratio {row['ratio_fused_per_point']:.3f}  "
-            f"(|rms_e1 diff| {_g(row['max_abs_diff_rms_e1'])})",
+            f"ratio {row['ratio_fused_per_point']:.3f}  engine alone "
+            f"{row['engine_cycles_per_s']:10.3g}  (|rms_e1 diff| {_g(row['max_abs_diff_rms_e1'])})",
             flush=True,
         )
         rows.append(row)
