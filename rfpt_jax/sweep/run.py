@@ -132,9 +132,10 @@ def cpu_flags() -> list[str]:
       carry;
     * ``--xla_cpu_prefer_vector_width=512`` on a CPU with AVX-512 (XLA's default is 256).
 
-    The last two change no result (the README's G2 sweep is bit-identical with and without
-    them) and make the ch. 6 sweep 1.3-1.7x faster on 2 cores (``docs/engine.md``).  They are
-    only set with jaxlib 0.6 or newer (checked there): XLA aborts on a flag it does not know."""
+    The last two change no result (the ch. 5 Chua, ch. 6 G2, ch. 8 and ch. 11 sweeps of
+    ``sweeps/`` are bit-identical with and without them) and make the ch. 6 sweep 1.3-1.7x
+    faster on 2 cores (``docs/engine.md``).  They are only set with jaxlib 0.6 or newer
+    (checked there): XLA aborts on a flag it does not know."""
     flags = [f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"]
     try:
         major, minor = (int(v) for v in metadata.version("jaxlib").split(".")[:2])
