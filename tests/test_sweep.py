@@ -330,7 +330,7 @@ def test_ch6_g2_sweep_classes_regression(tmp_path):
     issue 14, whose results it keeps to the bit): every point keeps its class except points
     whose class the vector layout itself changes when the slave's initial position moves by
     one ulp.  Rounding decides those: XLA:CPU contracts multiply-adds into FMAs as its fusion
-    allows, so any change to the fused code moves last bits, which grow on chaotic points."""
+    allows, so a change to the fused code can move last bits, which grow on chaotic points."""
     import tomllib
 
     path = Path(__file__).resolve().parents[1] / "sweeps" / "ch6-duffing-g2.toml"
