@@ -107,10 +107,16 @@ class Metrics(NamedTuple):
         """RMS of each tracking error over the window: ``inf`` for a run that diverged (the
         window's samples before it say nothing about the run), ``NaN`` for one without window
         samples; never a misleading 0.  Works on vmapped metrics (any leading batch shape)."""
-        count = jnp.maximum(self.count, 1).astype(self.sum_sq.dtype)
-        rms = jnp.sqrt(self.sum_sq / count[..., None])
-        rms = jnp.where((self.count == 0)[..., None], jnp.nan, rms)
-        return jnp.where(self.diverged[..., None], jnp.inf, rms)
+        return window_rms(self.sum_sq, self.count, self.diverged)
+
+
+def window_rms(sum_sq, count, diverged, xp: Any = jnp):
+    """:attr:`Metrics.rms` from its three fields, in the array namespace ``xp`` (``numpy`` for
+    metrics already on the host: no XLA kernels to compile)."""
+    n = xp.maximum(count, 1).astype(sum_sq.dtype)
+    rms = xp.sqrt(sum_sq / n[..., None])
+    rms = xp.where((count == 0)[..., None], xp.nan, rms)
+    return xp.where(diverged[..., None], xp.inf, rms)
 
 
 #: every metric :func:`simulate` can accumulate (the default); ``sum_sq``, ``count``,

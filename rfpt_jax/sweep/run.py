@@ -45,6 +45,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.config import DEFAULTS
 from rfpt_jax.experiments.base import run_loop
+from rfpt_jax.loop import window_rms
 from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
 from rfpt_jax.params import as_arrays, replace_leaf
 from rfpt_jax.resources import available_memory
@@ -248,26 +249,22 @@ def metrics_to_arrays(
     m = type(m)(*(np.asarray(v) for v in m))
     count = m.count
     has = count > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rms = np.sqrt(m.sum_sq / np.maximum(count, 1)[:, None].astype(m.sum_sq.dtype))
-    rms = np.where(m.diverged[:, None], np.inf, rms)  # as Metrics.rms: inf once diverged
-    rms = np.where(has[:, None], rms, np.nan)
-    mx = np.where(has[:, None], np.asarray(m.max_abs), np.nan)
+    rms = np.where(has[:, None], window_rms(m.sum_sq, count, m.diverged, xp=np), np.nan)
+    mx = np.where(has[:, None], m.max_abs, np.nan)
     out: dict[str, np.ndarray] = {}
     for i, en in enumerate(error_names):
         out[f"rms_{en}"] = rms[:, i]
         out[f"max_abs_{en}"] = mx[:, i]
     safe = np.maximum(count, 1)
-    out["diverged"] = np.asarray(m.diverged)
-    out["diverged_at"] = np.where(out["diverged"], np.asarray(m.diverged_at), np.nan)
-    out["solver_failed"] = np.asarray(m.solver_failures) > 0
-    dG = np.asarray(m.max_abs_dG)
-    out["max_abs_dG"] = dG
-    out["contractive"] = np.nan_to_num(dG, nan=np.inf) < 1.0
-    out["noncontractive_fraction"] = np.where(has, np.asarray(m.noncontractive) / safe, np.nan)
-    out["chatter_fraction"] = np.where(has, np.asarray(m.chatter) / safe, np.nan)
-    out["gap_final"] = np.asarray(m.gap_final)
-    out["max_abs_u"] = np.where(has, np.asarray(m.max_abs_u), np.nan)
+    out["diverged"] = m.diverged
+    out["diverged_at"] = np.where(m.diverged, m.diverged_at, np.nan)
+    out["solver_failed"] = m.solver_failures > 0
+    out["max_abs_dG"] = m.max_abs_dG
+    out["contractive"] = np.nan_to_num(m.max_abs_dG, nan=np.inf) < 1.0
+    out["noncontractive_fraction"] = np.where(has, m.noncontractive / safe, np.nan)
+    out["chatter_fraction"] = np.where(has, m.chatter / safe, np.nan)
+    out["gap_final"] = m.gap_final
+    out["max_abs_u"] = np.where(has, m.max_abs_u, np.nan)
     for name, v in (finals or {}).items():
         out[name] = np.asarray(v, dtype=float)
     if "theory_max_abs_dG" in out:
