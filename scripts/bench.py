@@ -487,10 +487,11 @@ def run_engine(toml_path: Path, chunk: int, devices: list[Any], repeats: int) ->
     same blocks, padded the same way), without the store: the fastest of ``repeats``.  The
     project's ``run_s`` minus this is what storing and verifying the blocks costs."""
     from rfpt_jax.sweep import batch_function, block_columns, load_config
+    from rfpt_jax.sweep.run import padded_size
 
     cfg = load_config(toml_path)
     n = int(np.prod(cfg.shape))
-    size = -(-min(chunk, n) // len(devices)) * len(devices)
+    size = padded_size((min(chunk, n),), len(devices))
     flat = np.arange(n)
     blocks = [
         [jnp.asarray(c) for c in block_columns(cfg, (slice(i, i + size),), size, points=flat)]
