@@ -59,6 +59,7 @@ import xarray as xr
 
 import rfpt_jax.experiments.ch11_traffic as traffic
 from rfpt_jax import run_sweep
+from rfpt_jax.compile_cache import enable_compilation_cache
 from rfpt_jax.config import ConfigError
 from rfpt_jax.experiments import Reading, get, names
 from rfpt_jax.experiments.base import (
@@ -290,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             raise OutputError(f"unknown reading {', '.join(unknown)}; known: {', '.join(known)}")
         out = check_target(args.out, COMMAND, force=args.force)
+        enable_compilation_cache()  # as ``rfpt run`` ($RFPT_JAX_CACHE_DIR=off: never)
         with atomic_directory(out, COMMAND, force=args.force) as tmp:
             for key in args.readings or READINGS:
                 t0 = time.perf_counter()

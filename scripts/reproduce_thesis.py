@@ -10,10 +10,12 @@ Each experiment runs as ``rfpt run EXPERIMENT`` would (its defaults, then each o
 value, and for ``conflicting_reading`` the claims it breaks; see
 :mod:`rfpt_jax.experiments.ledger`) and ``DIR/ledger.json`` the headline numbers
 (``thesis_claims``, ``thesis_hold_default``, ``thesis_hold_best_reading``, ``checks``), the
-counts and times; ``--docs PATH`` also writes the generated markdown there and, for the whole
-ledger, the generated claims section of each chapter note beside it that carries the section's
-markers (nothing is written outside ``DIR`` unless asked; the repository's ``docs/claims.md``
-is ``--docs docs/claims.md``; ``--docs -``, as before, writes none).
+counts, wall and CPU times (``times_s``, ``cpu_s``: per experiment with its readings; JAX's
+persistent compilation cache is used as ``rfpt run`` uses it, :mod:`rfpt_jax.compile_cache`);
+``--docs PATH`` also writes the generated markdown there and, for the whole ledger, the
+generated claims section of each chapter note beside it that carries the section's markers
+(nothing is written outside ``DIR`` unless asked; the repository's ``docs/claims.md`` is
+``--docs docs/claims.md``; ``--docs -``, as before, writes none).
 ``--readings`` feeds in the heavier readings of ``scripts/readings.py`` (default: the
 repository's ``docs/readings.json``, their last run; ``none`` for none); ``--before`` is a
 per-claim list of an earlier ledger (default ``docs/claims-before.json``, today's main before
@@ -41,6 +43,7 @@ import sys
 import time
 from pathlib import Path
 
+from rfpt_jax.compile_cache import enable_compilation_cache
 from rfpt_jax.experiments import names
 from rfpt_jax.experiments.ledger import (
     LedgerError,
@@ -104,7 +107,12 @@ def earlier(path: Path) -> tuple[list[dict], dict[str, float], float]:
         meta = json.loads((path.parent / "ledger.json").read_text())
     except (OSError, ValueError):
         meta = {}
-    return records, meta.get("times_s") or {}, float(meta.get("total_s") or 0.0)
+    return (
+        records,
+        meta.get("times_s") or {},
+        float(meta.get("total_s") or 0.0),
+        meta.get("cpu_s") or {},
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,12 +165,18 @@ def main(argv: list[str] | None = None) -> int:
         docs = docs_target(args.docs, inputs) if args.docs not in (None, "-") else None
         out = check_target(args.out, COMMAND, force=args.force, protect=inputs)
         with atomic_directory(out, COMMAND, force=args.force, protect=inputs) as tmp:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
+            cpu: dict[str, float] = {}
             if earlier_run is not None:
-                records, times, total = earlier_run
+                records, times, total, cpu = earlier_run
             else:
-                records, times = run_ledger(chosen, tmp, fed)
+                # as ``rfpt run``: a computation compiled before (an earlier ledger, or the
+                # same controller in another reading's variant experiment) is loaded, not
+                # compiled again ($RFPT_JAX_CACHE_DIR=off: never)
+                enable_compilation_cache()
+                records, times = run_ledger(chosen, tmp, fed, cpu=cpu)
                 total = time.perf_counter() - t0
+            total_cpu = sum(cpu.values()) if earlier_run else time.process_time() - c0
             write_json(tmp / "claims.json", records)
             h = headline(records)
             write_json(
@@ -182,12 +196,14 @@ def main(argv: list[str] | None = None) -> int:
                     "before": before,
                     "times_s": times,
                     "total_s": total,
+                    "cpu_s": cpu,
+                    "total_cpu_s": total_cpu,
                     "most_changed": reading_changes(records)[:5],
                 },
             )
         if docs is not None:
             with atomic_file(docs) as t:
-                t.write_text(render_markdown(records, before, times))
+                t.write_text(render_markdown(records, before, times, cpu))
             if not args.experiments:  # the whole ledger: the chapters' notes beside it agree
                 update_chapter_docs(records, docs.parent)
     except (LedgerError, RunError, OutputError) as e:
@@ -201,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
     print(headline_line(h).strip("*"))
-    print(f"{len(records)} claims in {total:.0f} s: {counts(records)}")
+    print(f"{len(records)} claims in {total:.0f} s ({total_cpu:.0f} s CPU): {counts(records)}")
     print(f"wrote {out / 'claims.json'}" + ("" if docs is None else f" and {docs}"))
     return 0
 

@@ -68,3 +68,33 @@ def test_closed_loop_gradient_wrt_weights():
     leaves = jax.tree.leaves(g)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
     assert max(float(jnp.max(jnp.abs(x))) for x in leaves) > 0.0
+
+
+def test_vector_response_is_fig_10_1s_q_dd():
+    """``VectorPendulum`` observes ``[xc'', theta'']`` with both disturbance waves; its C1
+    applies the default C1's force, so the first cycle's force is the same."""
+    p = dict(ch10.PARAMS["plant"]) | {"dist": 1.0}
+    x, u, t = jnp.array([0.1, 0.3, 0.2, -0.5]), jnp.array([1.5]), 0.4
+    xc_dd, th_dd = accelerations(x, u[0], p)
+    dx = 0.4 * np.sin(2 * np.pi * p["f_x"] * t)
+    dth = 0.5 * np.sin(2 * np.pi * p["f_th"] * t)
+    np.testing.assert_allclose(
+        ch10.VECTOR_PLANT.response(t, x, u, p), [xc_dd + dx, th_dd + dth], rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        ch10.VECTOR_PLANT.response(t, x, u, p)[1], ch10.PLANT.response(t, x, u, p)[0], rtol=1e-12
+    )
+    exp = ch10.EXPERIMENT_VECTOR
+    assert exp.plant is ch10.VECTOR_PLANT and exp.readings == () and exp.extend is None
+    assert [r.name for r in ch10.READINGS][0] == "G2-on-vector"
+
+
+def test_vector_reading_c1_is_the_default_c1():
+    """C1 under ``G2-on-vector`` realizes the same force as the default C1 (only the recorded
+    desired response is the vector), so its trajectory is the default's, bit for bit."""
+    s = dataclasses.replace(ch10.EXPERIMENT.settings, horizon=0.3)
+    p = base.case_params(ch10.PARAMS, ch10.EXPERIMENT.case("disturbed"))
+    a = base.simulate_controller(ch10.EXPERIMENT, "C1", p, s).result.trajectory
+    b = base.simulate_controller(ch10.EXPERIMENT_VECTOR, "C1", p, s).result.trajectory
+    np.testing.assert_array_equal(np.asarray(a.states), np.asarray(b.states))
+    assert np.asarray(b.r_d).shape[-1] == 2 and np.asarray(a.r_d).shape[-1] == 1

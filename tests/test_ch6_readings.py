@@ -133,3 +133,47 @@ def test_g3_on_the_second_law_output():
     A, B, K = float(g["A"]), float(g["B"]), float(g["K"])
     want = (pd2 + K) * (1 + B * math.tanh(A * (7.0 - rd))) - K
     assert float(i4.r[0]) == pytest.approx(want, rel=1e-12)
+
+
+def test_disturbed_duffing_adds_fig_6_2s_waves():
+    """``DisturbedDuffing``: ``dist = 0`` is the plain pair; ``dist = 1`` adds 0.4 sin(2 pi t /
+    1.5708) to the master's x2' (and to what the master's sensor reports) and 0.5 sin(2 pi t /
+    2.3271) to the slave's y2', nothing else."""
+    exp = get("ch6-duffing-disturbed")
+    p = dict(exp.params["plant"])
+    x, u, t = jnp.array([0.3, -1.2, 0.7, 2.1]), jnp.array([0.8]), 0.9
+    plain = ch6.PLANT.vector_field(t, x, u, ch6.PARAMS["plant"])
+    np.testing.assert_allclose(exp.plant.vector_field(t, x, u, p | {"dist": 0.0}), plain)
+    wm, ws = 0.4 * math.sin(2 * math.pi * t / 1.5708), 0.5 * math.sin(2 * math.pi * t / 2.3271)
+    np.testing.assert_allclose(
+        exp.plant.vector_field(t, x, u, p | {"dist": 1.0}) - plain, [0, wm, 0, ws], atol=1e-14
+    )
+    np.testing.assert_allclose(
+        exp.plant.master_acceleration(t, x, p | {"dist": 1.0})
+        - ch6.PLANT.master_acceleration(t, x, ch6.PARAMS["plant"]),
+        wm,
+        atol=1e-14,
+    )
+    assert tuple(exp.controllers) == ch6.RFPT_BASED
+    assert [c.name for c in exp.cases] == ["clean", "disturbed"]
+
+
+def test_disturbed_claim_is_the_worst_ratio():
+    """§6.2's claim measures the largest disturbed/clean RMS ratio among C4-C6 (inf if one
+    diverged) against 'does not increase the order of magnitude' (< 10)."""
+
+    def run(clean, disturbed, diverged=False):
+        return {
+            "cases": {
+                "clean": {"rms_e1": clean, "diverged": False},
+                "disturbed": {"rms_e1": disturbed, "diverged": diverged},
+            }
+        }
+
+    m = {"C4": run(1e-3, 2e-3), "C5": run(1e-4, 9e-4), "C6": run(2e-4, 1e-4)}
+    (claim,) = get("ch6-duffing-disturbed").claims
+    assert claim.measure(m) == pytest.approx(9.0) and claim.holds(claim.measure(m))
+    m["C6"] = run(1e-4, 1e-3)
+    assert claim.measure(m) == pytest.approx(10.0) and not claim.holds(claim.measure(m))
+    m["C6"] = run(1e-4, 1e-3, diverged=True)
+    assert claim.measure(m) == math.inf

@@ -118,3 +118,56 @@ def test_theta_response_reading(runs):
     assert float(ch9.THETA_PLANT.inverse(0.0, x, r, th.params["model"])[0]) == pytest.approx(F)
     with pytest.raises(ValueError, match="unknown response"):
         ch9.make_experiment(response="phi")
+
+
+def test_cart_travel_metric_is_the_range_over_the_last_10s(runs):
+    """``xc_travel_last_10s_m`` is the range of ``xc`` over the last ``CART_WINDOW_S`` (the
+    whole 4 s run here), recomputed from the saved trajectory."""
+    for run in runs.values():
+        tr = run.result.trajectory
+        t, x = np.asarray(tr.t), np.asarray(tr.states)[:, 0]
+        last = x[t >= t[-1] - ch9.CART_WINDOW_S]
+        assert run.metrics["xc_travel_last_10s_m"] == pytest.approx(last.max() - last.min())
+    assert runs["C2", "noise"].metrics["xc_travel_last_10s_m"] > 1.0  # C2's cart drifts
+
+
+def test_cart_claims_read_the_band():
+    """The Fig. 9.10 claim is 1 only when C2's cart settles and C1's does not; the Fig. 9.12
+    claim is 0 only when neither settles (a diverged run, ``None``, does not)."""
+
+    def m(c1, c2, case):
+        return {
+            c: {"cases": {case: {"xc_travel_last_10s_m": v}}} for c, v in (("C1", c1), ("C2", c2))
+        }
+
+    band = ch9.CART_BAND_M
+    assert ch9._only_c2(m(1.0, band, "noise"), "noise") == 1.0
+    assert ch9._only_c2(m(band / 2, band / 2, "noise"), "noise") == 0.0
+    assert ch9._only_c2(m(1.0, None, "noise"), "noise") == 0.0
+    assert ch9._either(m(1.0, None, "wide"), "wide") == 0.0
+    assert ch9._either(m(1.0, band, "wide"), "wide") == 1.0
+    exp = get("ch9-flc-pendulum")
+    texts = [c.claim for c in exp.claims]
+    assert len(texts) == len(set(texts)) == 12
+    assert [c.rule for c in exp.claims[8:]] == ["cart settled (1/0) = 1"] * 2 + [
+        "cart settled (1/0) = 0"
+    ] * 2
+
+
+def test_sensor_only_noise_keeps_the_waves_out_of_the_dynamics():
+    """``dist_dyn = 0``: the vector field is the undisturbed plant's and only the observed
+    ``xc''`` carries the 0.4 sin(2 pi 4 t) wave; ``dist_dyn = 1`` adds both waves to it."""
+    p = dict(ch9.PARAMS["plant"]) | {"dist": 1.0}
+    x, u, t = np.array([0.1, -0.2, 0.3, 0.4]), np.array([2.0]), 0.37
+    plain = ch9.PLANT.vector_field(t, x, u, p | {"dist": 0.0})
+    wave_x, wave_th = 0.4 * np.sin(2 * np.pi * 4.0 * t), 0.5 * np.sin(2 * np.pi * 2.7 * t)
+    sensed = ch9.PLANT.vector_field(t, x, u, p | {"dist_dyn": 0.0})
+    np.testing.assert_allclose(sensed, plain, rtol=1e-14)
+    np.testing.assert_allclose(
+        ch9.PLANT.vector_field(t, x, u, p) - plain, [0, wave_x, 0, wave_th], atol=1e-14
+    )
+    r0 = ch9.PLANT.response(t, x, u, p | {"dist": 0.0})
+    r = ch9.PLANT.response(t, x, u, p | {"dist_dyn": 0.0})
+    np.testing.assert_allclose(r - r0, [wave_x], atol=1e-14)
+    (reading,) = [r for r in ch9.READINGS if r.name == "sensor-only-noise"]
+    assert dict(reading.overrides) == {"plant.dist_dyn": 0.0}

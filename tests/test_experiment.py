@@ -14,6 +14,7 @@ import pytest
 import rfpt_jax as rj
 from rfpt_jax import cli
 from rfpt_jax.experiments import base, ch6_duffing, get
+from rfpt_jax.params import set_path
 
 
 class Arm(rj.AbstractPlant):
@@ -205,3 +206,21 @@ def test_run_experiment_without_out_writes_nothing(tmp_path, monkeypatch):
     written = json.loads((tmp_path / "runs" / "arm" / "summary.json").read_text())
     assert written["controllers"]["RFPT"]["rms_e"] == summ["controllers"]["RFPT"]["rms_e"]
     assert again["controllers"] == summ["controllers"]
+
+
+def test_simulate_controller_keeps_a_finished_run():
+    """A second call with the same experiment, controller, settings and parameter values gets
+    the kept run (nothing simulated: ``compile_s = run_s = 0``, the same arrays); another
+    parameter value simulates again."""
+    exp = get("ch5-fhn")
+    s = dataclasses.replace(exp.settings, horizon=0.05, window_start=0.0)
+    first = base.simulate_controller(exp, "C2", exp.params, s)
+    again = base.simulate_controller(exp, "C2", exp.params, s)
+    assert again.compile_s == again.run_s == 0.0
+    assert again.result is first.result and again.metrics == first.metrics
+    other = set_path(exp.params, "rfpt.G2.A", 0.9 * exp.params["rfpt"]["G2"]["A"])
+    moved = base.simulate_controller(exp, "C2", other, s)
+    assert moved.run_s > 0.0 and moved.result is not first.result
+    assert not np.array_equal(
+        np.asarray(moved.result.trajectory.states), np.asarray(first.result.trajectory.states)
+    )

@@ -424,12 +424,22 @@ def simulate_controller(
     """Compile and run one controller; compile and run wall times are measured separately.
 
     The compiled loop is cached per (experiment, controller, settings, parameter structure), so
-    the cases of an experiment, which differ only in parameter values, compile once.
+    the cases of an experiment, which differ only in parameter values, compile once; and the
+    last :data:`RESULTS_KEPT` results are kept per (that key, every parameter value), so a
+    chapter's figure code asking again for a run the table already made (ch. 9's angle plot)
+    gets it without simulating twice (``compile_s = run_s = 0`` then: nothing ran).  The loop
+    is a pure function of the parameters (noise from keys among them), so the kept result is
+    the one a new run would give, bit for bit.
     """
     settings.validate()
     p = as_arrays(params)
-    shapes = tuple(np.shape(v) for v in jax.tree.leaves(p))  # a longer ζ schedule recompiles
+    leaves = jax.tree.leaves(p)
+    shapes = tuple(np.shape(v) for v in leaves)  # a longer ζ schedule recompiles
     cache_key = (id(exp), name, settings, save, jax.tree.structure(p), shapes)
+    result_key = (cache_key, tuple(np.asarray(v).tobytes() for v in leaves))
+    kept = _RESULTS.get(result_key)
+    if kept is not None and kept[0] is exp:
+        return ControllerRun(kept[1].result, dict(kept[1].metrics), 0.0, 0.0)
     t0 = time.perf_counter()
     cached = _COMPILED.get(cache_key)
     if cached is None or cached[0] is not exp:
@@ -441,10 +451,18 @@ def simulate_controller(
     result = jax.block_until_ready(compiled(p))
     t2 = time.perf_counter()
     metrics = controller_metrics(exp, result, settings)
-    return ControllerRun(result, metrics, t1 - t0, t2 - t1)
+    run = ControllerRun(result, metrics, t1 - t0, t2 - t1)
+    _RESULTS[result_key] = (exp, ControllerRun(result, dict(metrics), run.compile_s, run.run_s))
+    while len(_RESULTS) > RESULTS_KEPT:
+        del _RESULTS[next(iter(_RESULTS))]  # the oldest first
+    return run
 
 
 _COMPILED: dict[Any, Any] = {}
+#: how many finished runs :func:`simulate_controller` keeps (the runs of one experiment and
+#: its figures: ch. 9 makes 9, ch. 6 six; each holds its saved trajectory)
+RESULTS_KEPT = 16
+_RESULTS: dict[Any, tuple[Experiment, ControllerRun]] = {}
 
 
 def run_loop(

@@ -55,6 +55,7 @@ from rfpt_jax.experiments.base import (
 )
 from rfpt_jax.experiments.ch9_flc_pendulum import ThetaPendulum
 from rfpt_jax.params import as_arrays
+from rfpt_jax.plants.cart_pendulum import accelerations
 from rfpt_jax.rfpt import local_contraction
 
 WEIGHTS = Path(__file__).with_name("ch10_nn_weights.json")
@@ -83,7 +84,14 @@ def _weights() -> dict:
 
 PARAMS: dict[str, Any] = {
     "plant": TRUE
-    | {"dist": 0.0, "dist_x": 0.4, "dist_th": 0.5, "f_x": 1 / 1.5708, "f_th": 1 / 2.3271},
+    | {
+        "dist": 0.0,
+        "dist_dyn": 1.0,
+        "dist_x": 0.4,
+        "dist_th": 0.5,
+        "f_x": 1 / 1.5708,
+        "f_th": 1 / 2.3271,
+    },
     "model": dict(MODEL),
     "kinematic": {"Lambda": 0.0},  # unused: the network is the law
     "realize": {"c": LAMBDA[1] ** 2 / MODEL["g"]},
@@ -124,24 +132,51 @@ def desired(meas: Measurement, params: Mapping[str, Any]) -> jax.Array:
     return neural.apply(net, e, LAMBDA)
 
 
-def nn_controller(transform: rfpt.Transform | None = None, key: str = "G2") -> Controller:
+class VectorPendulum(ThetaPendulum):
+    """The disturbed cart-pendulum whose observed response is the vector ``q'' = [xc'',
+    theta'']`` of Fig. 10.1 (reading ``G2-on-vector``)."""
+
+    def response(self, t, x, u, params):
+        xc_dd, th_dd = accelerations(x, u[0], params)
+        dx, dth = self._disturbance(t, params)
+        return jnp.stack([xc_dd + dx, th_dd + dth])
+
+
+#: the plant of reading ``G2-on-vector``
+VECTOR_PLANT = VectorPendulum()
+
+
+def nn_controller(
+    transform: rfpt.Transform | None = None, key: str = "G2", *, vector: bool = False
+) -> Controller:
+    """C1 (``transform=None``) or C2.  The force realizes ``rho`` (:func:`realize`); by default
+    the response is ``rho`` itself (``theta''`` plus ``c x''`` of the desired, shape ``(1,)``);
+    ``vector=True`` takes the whole ``q''^d = (x''_d, theta''_d)`` as the desired response
+    (shape ``(2,)``, the plant :data:`VECTOR_PLANT`), ``transform`` deforms that vector and
+    the force realizes ``rho`` of the deformed one."""
+    plant = VECTOR_PLANT if vector else PLANT
+    n = 2 if vector else 1
+
+    def force(t, x, v, params):
+        rho = realize(v[0], v[1], params) if vector else v[0]
+        return jnp.reshape(plant.inverse(t, x, rho, params["model"]), (1,))
+
     def init(params, meas):
-        return None if transform is None else transform.init((1,))
+        return None if transform is None else transform.init((n,))
 
     def update(state, meas, params, dt):
         q_dd = desired(meas, params)
-        r_d = jnp.reshape(realize(q_dd[0], q_dd[1], params), (1,))
-        model = params["model"]
+        r_d = q_dd if vector else jnp.reshape(realize(q_dd[0], q_dd[1], params), (1,))
         if transform is None:
-            u = jnp.reshape(PLANT.inverse(meas.t, meas.x, r_d[0], model), (1,))
+            u = force(meas.t, meas.x, r_d, params)
             return ControlInfo(u=u, r_d=r_d, r=r_d), state
         g = params["rfpt"][key]
         r, state = transform.update(state, r_d, meas.r_obs, g)
-        u = jnp.reshape(PLANT.inverse(meas.t, meas.x, r[0], model), (1,))
+        u = force(meas.t, meas.x, r, params)
 
         def f(v):
-            uu = jnp.reshape(PLANT.inverse(meas.t, meas.x, v[0], model), (1,))
-            return PLANT.response(meas.t, plant_state(meas), uu, params["plant"])
+            uu = force(meas.t, meas.x, v, params)
+            return plant.response(meas.t, plant_state(meas), uu, params["plant"])
 
         dG = local_contraction(lambda v: transform.step(v, r_d, f(v), g), r)
         return ControlInfo(u=u, r_d=r_d, r=r, dG=dG, gap=transform.gap(r, g)), state
@@ -255,9 +290,19 @@ def plot_paths(out: Path, summary: dict, params: Mapping[str, Any], settings: Se
     plotting.close(fig)
 
 
-#: readings of ch. 10's open disturbance (amplitudes and form not given; 0.4 m/s^2 on x'' and
-#: 0.5 rad/s^2 on theta'' by default, ch. 9's values)
+#: readings of ch. 10's open choices: the response G2 deforms (Fig. 10.1's vector), and the
+#: disturbance (amplitudes and form not given; 0.4 m/s^2 on x'' and 0.5 rad/s^2 on theta'' by
+#: default, ch. 9's values)
 READINGS = (
+    Reading(
+        "G2-on-vector",
+        "G2, in the vector form of ch. 7.2, deforms the whole desired response q''^d = "
+        "[xc''_d, theta''_d] against the observed [xc'', theta''] (the force realizes rho of "
+        "the deformed vector) instead of the one realized rho",
+        experiment="rfpt_jax.experiments.ch10_nn_pendulum:EXPERIMENT_VECTOR",
+        quote="The block scheme of the RFPT-based Neural Network controller, where $\\ddot{q} = "
+        "[\\ddot{x}_c, \\ddot{\\theta}].$",
+    ),
     Reading(
         "disturbance-x4",
         "disturbance amplitudes x4 (1.6 m/s^2 on x'', 2.0 rad/s^2 on theta'')",
@@ -284,25 +329,39 @@ READINGS = (
     ),
 )
 
-EXPERIMENT = Experiment(
-    name="ch10-nn-pendulum",
-    description="Cart-pendulum tracking with an MLP kinematic law (PD-taught) without (C1) and "
-    "with RFPT G2 (C2), ch. 10.3",
-    plant=PLANT,
-    params=PARAMS,
-    settings=Settings(dt_cycle=1e-3, horizon=36.0, window_start=2.0, substeps=2, save_every=5),
-    controllers={"C1": lambda: nn_controller(), "C2": lambda: nn_controller(rfpt.g2())},
-    initial_state=initial_state,
-    error_fn=error_fn,
-    error_names=("x", "theta"),
-    class_errors=("x",),  # the controlled (tracked) coordinate of ch. 10
-    claims=CLAIMS,
-    labels=LABELS,
-    cases=CASES,
-    figures=("tracking", "response", "control"),
-    extend=plot_paths,
-    readings=READINGS,
-)
+
+def make_experiment(vector: bool = False) -> Experiment:
+    """ch. 10's experiment; ``vector=True`` is the reading ``G2-on-vector``: the response G2
+    deforms is Fig. 10.1's ``q'' = [xc'', theta'']`` in the vector form of ch. 7.2 (used "from
+    this point" on for more than one component), not the one realized ``rho``."""
+    return Experiment(
+        name="ch10-nn-pendulum",
+        description="Cart-pendulum tracking with an MLP kinematic law (PD-taught) without (C1) "
+        "and with RFPT G2 (C2), ch. 10.3"
+        + (" (G2 in vector form on [xc'', theta''])" if vector else ""),
+        plant=VECTOR_PLANT if vector else PLANT,
+        params=PARAMS,
+        settings=Settings(dt_cycle=1e-3, horizon=36.0, window_start=2.0, substeps=2, save_every=5),
+        controllers={
+            "C1": lambda: nn_controller(vector=vector),
+            "C2": lambda: nn_controller(rfpt.vector() if vector else rfpt.g2(), vector=vector),
+        },
+        initial_state=initial_state,
+        error_fn=error_fn,
+        error_names=("x", "theta"),
+        class_errors=("x",),  # the controlled (tracked) coordinate of ch. 10
+        claims=CLAIMS,
+        labels=LABELS,
+        cases=CASES,
+        figures=("tracking", "response", "control"),
+        extend=None if vector else plot_paths,
+        readings=() if vector else READINGS,
+    )
+
+
+EXPERIMENT = make_experiment()
+#: reading ``G2-on-vector``: G2 (vector form) on Fig. 10.1's ``[xc'', theta'']``
+EXPERIMENT_VECTOR = make_experiment(vector=True)
 
 
 def refit(epochs: int = 100, seed: int = 0) -> dict:

@@ -26,10 +26,11 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import ArrayLike
 
 from rfpt_jax import controllers as ctl
 from rfpt_jax import kinematic, rfpt
-from rfpt_jax.experiments.base import Claim, Experiment, Reading, Settings, claim_metric
+from rfpt_jax.experiments.base import Case, Claim, Experiment, Reading, Settings, claim_metric
 from rfpt_jax.plants.duffing import INITIAL_STATE, MODEL_PARAMS, TRUE_PARAMS, Duffing
 
 PLANT = Duffing()
@@ -56,13 +57,43 @@ PARAMS: dict[str, Any] = {
 SETTINGS = Settings(dt_cycle=1e-3, horizon=50.0, window_start=5.0, substeps=2)
 
 
-def tracking(meas: ctl.Measurement, params: Mapping[str, Any]) -> kinematic.Tracking:
-    """Master (nominal) and slave (realized) coordinates; the master's acceleration is sensed."""
-    x = meas.x
-    x_dd = PLANT.master_acceleration(meas.t, x, params["plant"])
-    return kinematic.Tracking(
-        q_n=x[0:1], q_d_n=x[1:2], q_dd_n=jnp.reshape(x_dd, (1,)), q=x[2:3], q_d=x[3:4]
-    )
+class DisturbedDuffing(Duffing):
+    """The Duffing pair with the sine-wave disturbance forces of Fig. 6.2 (§6.2: "The
+    disturbing sine waves are presented in Fig. 10.2"): ``dist * dist_m sin(2 pi t / T_m)``
+    on the master (3.6), Fig. 10.2's upper wave (``0.4``, ``T = 1.5708 s``), and
+    ``dist * dist_s sin(2 pi t / T_s)`` on the slave (3.7), its lower one (``0.5``,
+    ``T = 2.3271 s``); ``dist = 0`` is the plain pair.  The controller does not know them."""
+
+    def master_acceleration(self, t: ArrayLike, x: jax.Array, params) -> jax.Array:
+        p = params
+        wave = p["dist"] * p["dist_m"] * jnp.sin(2.0 * math.pi * t / p["T_m"])
+        return super().master_acceleration(t, x, params) + wave
+
+    #: the master alone, through the disturbed :meth:`master_acceleration`
+    exogenous_field = Duffing.exogenous_field
+
+    def vector_field(self, t: ArrayLike, x: jax.Array, u: jax.Array, params) -> jax.Array:
+        p = params
+        wave = p["dist"] * p["dist_s"] * jnp.sin(2.0 * math.pi * t / p["T_s"])
+        return super().vector_field(t, x, u, params).at[3].add(wave)
+
+
+def tracking_of(plant: Duffing) -> Any:
+    """The tracking of ``plant``: master (nominal) and slave (realized) coordinates, the
+    master's acceleration sensed (with whatever disturbs it)."""
+
+    def tracking(meas: ctl.Measurement, params: Mapping[str, Any]) -> kinematic.Tracking:
+        x = meas.x
+        x_dd = plant.master_acceleration(meas.t, x, params["plant"])
+        return kinematic.Tracking(
+            q_n=x[0:1], q_d_n=x[1:2], q_dd_n=jnp.reshape(x_dd, (1,)), q=x[2:3], q_d=x[3:4]
+        )
+
+    return tracking
+
+
+#: master (nominal) and slave (realized) coordinates of :data:`PLANT`
+tracking = tracking_of(PLANT)
 
 
 def initial_state(params: Mapping[str, Any]):
@@ -85,25 +116,29 @@ C2_FORMS = ("measured", "predicted", "reference-model")
 
 
 def controllers(
-    c2: str = "measured", second_on: str = "reference", g3_on: str = "input"
+    c2: str = "measured",
+    second_on: str = "reference",
+    g3_on: str = "input",
+    plant: Duffing = PLANT,
 ) -> dict[str, Any]:
-    """C1-C6; ``c2``, ``second_on`` and ``g3_on`` pick the readings of C2 and of C1/C4
-    (:func:`make_experiment`)."""
+    """C1-C6 on ``plant``; ``c2``, ``second_on`` and ``g3_on`` pick the readings of C2 and of
+    C1/C4 (:func:`make_experiment`)."""
+    track = tracking_of(plant)
 
     def c2_controller():
         if c2 == "reference-model":
-            return ctl.reference_model_mrac(PLANT, kinematic.pd, tracking, with_model_state)
-        return ctl.fixed_point_mrac(PLANT, kinematic.pd, tracking, predicted=c2 == "predicted")
+            return ctl.reference_model_mrac(plant, kinematic.pd, track, with_model_state)
+        return ctl.fixed_point_mrac(plant, kinematic.pd, track, predicted=c2 == "predicted")
 
     return {
-        "C1": lambda: ctl.recalculated(PLANT, kinematic.pd, tracking, second_on=second_on),
+        "C1": lambda: ctl.recalculated(plant, kinematic.pd, track, second_on=second_on),
         "C2": c2_controller,
-        "C3": lambda: ctl.inverse_dynamics(PLANT, kinematic.pd, tracking),
+        "C3": lambda: ctl.inverse_dynamics(plant, kinematic.pd, track),
         "C4": lambda: ctl.recalculated(
-            PLANT, kinematic.pd, tracking, rfpt.g3(), "G3", second_on=second_on, g3_on=g3_on
+            plant, kinematic.pd, track, rfpt.g3(), "G3", second_on=second_on, g3_on=g3_on
         ),
-        "C5": lambda: ctl.force_rfpt(PLANT, kinematic.pd, tracking, rfpt.g1(), key="G1"),
-        "C6": lambda: ctl.response_rfpt(PLANT, kinematic.pd, tracking, rfpt.g2(), key="G2"),
+        "C5": lambda: ctl.force_rfpt(plant, kinematic.pd, track, rfpt.g1(), key="G1"),
+        "C6": lambda: ctl.response_rfpt(plant, kinematic.pd, track, rfpt.g2(), key="G2"),
     }
 
 
@@ -366,6 +401,58 @@ READINGS = (
 )
 
 EXPERIMENT = make_experiment()
+
+#: the plant of ``ch6-duffing-disturbed``
+DISTURBED_PLANT = DisturbedDuffing()
+#: the RFPT-based controllers, the ones §6.2's disturbance sentence is about
+RFPT_BASED = ("C4", "C5", "C6")
+
+
+def _disturbed_ratio(m: Mapping[str, Any]) -> float:
+    """The largest RMS of x1-y1 disturbed over undisturbed among C4-C6 (inf: one diverged)."""
+    return max(
+        claim_metric(m, c, "rms_e1", "disturbed") / claim_metric(m, c, "rms_e1", "clean")
+        for c in RFPT_BASED
+    )
+
+
+#: §6.2's disturbed case: C4-C6 without and with the disturbance forces of Fig. 6.2
+EXPERIMENT_DISTURBED = Experiment(
+    name="ch6-duffing-disturbed",
+    description="ch. 6's Duffing synchronization by the RFPT-based C4-C6 without and with the "
+    "sine-wave disturbance forces of Fig. 6.2 (ch. 6.2)",
+    plant=DISTURBED_PLANT,
+    params=PARAMS
+    | {
+        "plant": dict(PARAMS["plant"])
+        | {"dist": 0.0, "dist_m": 0.4, "T_m": 1.5708, "dist_s": 0.5, "T_s": 2.3271}
+    },
+    settings=SETTINGS,
+    controllers={k: v for k, v in controllers(plant=DISTURBED_PLANT).items() if k in RFPT_BASED},
+    initial_state=initial_state,
+    error_fn=error_fn,
+    error_names=("e1", "e2"),
+    class_errors=("e1",),
+    cases=(
+        Case("clean", "without disturbance", {"plant.dist": 0.0}),
+        Case("disturbed", "with the sine-wave forces of Fig. 6.2", {"plant.dist": 1.0}),
+    ),
+    claims=(
+        Claim(
+            "the disturbances do not increase the tracking errors' order of magnitude in the "
+            "RFPT-based simulations: the largest RMS of x1-y1 disturbed over undisturbed among "
+            "C4, C5 and C6",
+            _disturbed_ratio,
+            quote="The tanh() function makes the RFPT-based controllers very robust, so the "
+            "disturbances do not increase the tracking errors' order of magnitude in the "
+            "RFPT-based simulations.",
+            source="ch. 6.2, Fig. 6.2",
+            words="does not increase the order of magnitude",
+            lhs="max disturbed/undisturbed",
+        ),
+    ),
+    labels={k: v for k, v in LABELS.items() if k in RFPT_BASED},
+)
 EXPERIMENT_C2_REFERENCE_MODEL = make_experiment(c2="reference-model")
 EXPERIMENT_C2_PREDICTED = make_experiment(c2="predicted")
 EXPERIMENT_RESPONSE_ERROR = make_experiment(second_on="response")

@@ -319,6 +319,26 @@ READINGS = (
         quote="To save computational time a different form of the function is used from this point",
     ),
     Reading(
+        name="v-zeta-10",
+        description="the tuning's speed v_zeta = 10/s instead of 1/s (the thesis gives none)",
+        overrides={"rfpt.G1.v_zeta": 10.0},
+        quote="The velocity of function ϑ can be determined as $\\dot{\\zeta} = \\pm v_{\\zeta}$ "
+        "where $v_{\\zeta} > 0$ is constant.",
+    ),
+    Reading(
+        name="beta-0.9",
+        description="the chattering detector's forgetting beta = 0.9 instead of 0.5",
+        overrides={"rfpt.G1.beta": 0.9},
+        quote="where $\\beta \\in (0, 1)$ is a free parameter",
+    ),
+    Reading(
+        name="eps-0.003",
+        description="the push-down of the A_i per chattering cycle eps = 0.003 instead of 0.01 "
+        "(A_i := 10^-eps A_i)",
+        overrides={"rfpt.G1.eps": 0.003},
+        quote="where $\\epsilon \\in \\mathbb{R}$ and $\\epsilon > 0$",
+    ),
+    Reading(
         name="zeta-saturates",
         description="zeta held on the grid i Delta in [0, 0.1] (saturating), not free",
         overrides={"rfpt.G1.zeta_ends": tuning.ZETA_SATURATE},

@@ -60,6 +60,10 @@ from rfpt_jax.rfpt import local_contraction
 
 #: the balancing band: ``|theta| < BAND_DEG`` degrees from the balancing time on
 BAND_DEG = 1.0
+#: the cart's position is stabilized when it travels at most ``CART_BAND_M`` metres over the
+#: last ``CART_WINDOW_S`` seconds of the horizon (its range there: a settled cart)
+CART_BAND_M = 0.01
+CART_WINDOW_S = 10.0
 
 
 class DisturbedCartPendulum(CartPendulum):
@@ -67,6 +71,9 @@ class DisturbedCartPendulum(CartPendulum):
 
     ``params["dist"]`` scales both (0: the plain plant); amplitudes ``dist_x``, ``dist_th``
     (m/s^2, rad/s^2) and frequencies ``f_x``, ``f_th`` (Hz) are parameters too.
+    ``params["dist_dyn"]`` scales their entry into the dynamics (1: the text's "added to the
+    real system", the default; 0: the reading ``sensor-only-noise``, where they corrupt only
+    the measured response, the thesis's "measurement noise").
     """
 
     def _disturbance(self, t: ArrayLike, p) -> tuple[Array, Array]:
@@ -78,6 +85,7 @@ class DisturbedCartPendulum(CartPendulum):
     def vector_field(self, t, x, u, params):
         f = super().vector_field(t, x, u, params)
         dx, dth = self._disturbance(t, params)
+        dx, dth = params["dist_dyn"] * dx, params["dist_dyn"] * dth
         return f + jnp.stack([jnp.zeros_like(dx), dx, jnp.zeros_like(dx), dth])
 
     def response(self, t, x, u, params):
@@ -121,7 +129,7 @@ G1_FLIPPED = {"A": 9e-6, "B": -1.0, "K": 1e5}
 
 PARAMS: dict[str, Any] = {
     "plant": dict(TRUE_PARAMS)
-    | {"dist": 0.0, "dist_x": 0.4, "dist_th": 0.5, "f_x": 4.0, "f_th": 2.7},
+    | {"dist": 0.0, "dist_dyn": 1.0, "dist_x": 0.4, "dist_th": 0.5, "f_x": 4.0, "f_th": 2.7},
     "model": dict(MODEL_PARAMS),
     "kinematic": {"Lambda": 0.0},  # unused: the FLC is the law
     "flc": fuzzy.as_tree(fuzzy.ch9_params()),
@@ -195,7 +203,8 @@ def balancing_time(t: np.ndarray, theta: np.ndarray, band_deg: float = BAND_DEG)
 
 
 def flc_metrics(result, settings):
-    """Balancing time, first entry into the band, final ``|theta|`` and cart drift."""
+    """Balancing time, first entry into the band, final ``|theta|``, cart drift and the cart's
+    travel (range of ``xc``) over the last :data:`CART_WINDOW_S` s."""
     tr, m = result.trajectory, result.metrics
     t, x = np.asarray(tr.t), np.asarray(tr.states)
     if bool(m.diverged):
@@ -205,6 +214,7 @@ def flc_metrics(result, settings):
             "final_abs_theta_deg": None,
             "max_abs_theta_deg_last_10s": None,
             "final_xc": None,
+            "xc_travel_last_10s_m": None,
         }
     inside = np.abs(np.degrees(x[:, 2])) < BAND_DEG
     first = float(t[np.argmax(inside)]) if inside.any() else None
@@ -214,6 +224,7 @@ def flc_metrics(result, settings):
         "final_abs_theta_deg": float(abs(np.degrees(x[-1, 2]))),
         "max_abs_theta_deg_last_10s": float(np.max(np.abs(np.degrees(x[t >= t[-1] - 10.0, 2])))),
         "final_xc": float(x[-1, 0]),
+        "xc_travel_last_10s_m": float(np.ptp(x[t >= t[-1] - CART_WINDOW_S, 0])),
     }
 
 
@@ -224,6 +235,23 @@ def _bt(m, c, case):
 
 def _ratio(m, case, c="C2"):
     return _bt(m, "C1", case) / _bt(m, c, case)
+
+
+def cart_stabilized(m, c: str, case: str) -> bool:
+    """Whether ``c``'s cart settles in ``case``: it travels at most :data:`CART_BAND_M` over
+    the last :data:`CART_WINDOW_S` s (a diverged run does not)."""
+    v = m[c]["cases"][case]["xc_travel_last_10s_m"]
+    return v is not None and v <= CART_BAND_M
+
+
+def _only_c2(m, case: str) -> float:
+    """1 when C2's cart is stabilized and C1's is not, else 0."""
+    return float(cart_stabilized(m, "C2", case) and not cart_stabilized(m, "C1", case))
+
+
+def _either(m, case: str) -> float:
+    """1 when C1's or C2's cart is stabilized, else 0 (0: "neither")."""
+    return float(cart_stabilized(m, "C1", case) or cart_stabilized(m, "C2", case))
 
 
 #: why the 15-degree speed-up claims miss over the thesis's 100 s (docs/ch9-flc-pendulum.md)
@@ -330,6 +358,63 @@ CLAIMS = (
     ),
 )
 
+#: why the cart claims miss: the FLC has no cart feedback (only theta, theta')
+_CART_DRIFT = (
+    "the FLC of Fig. 9.4 sees only theta and theta', so nothing drives the cart back: it "
+    "drifts (C1 and C2 travel metres over the last 10 s) and no controller's cart settles."
+)
+_CART_RULE = "is (not) achieved"
+_CART_LHS = "cart settled (1/0)"
+CART_CLAIMS = (
+    Claim(
+        "15 deg with the sinusoidal noise: C2 (G1 as printed) slowly stabilizes the cart's "
+        "position and C1 cannot (Fig. 9.10): 1 when C2's cart travels at most 1 cm over the "
+        "last 10 s and C1's more, else 0",
+        lambda m: _only_c2(m, "noise"),
+        quote="while it is able to slowly stabilize the position of the cart, controller C_1 "
+        "cannot.",
+        source="ch. 9.3, Fig. 9.10",
+        words=_CART_RULE,
+        n=1.0,
+        lhs=_CART_LHS,
+        miss=_CART_DRIFT,
+    ),
+    Claim(
+        "15 deg with the sinusoidal noise: the position stabilization is achieved only with C2 "
+        "(Fig. 9.10 caption): 1 when C2's cart travels at most 1 cm over the last 10 s and "
+        "C1's more, else 0",
+        lambda m: _only_c2(m, "noise"),
+        quote="The position stabilization is achieved only with C_2 .",
+        source="ch. 9.3, Fig. 9.10 (caption)",
+        words=_CART_RULE,
+        n=1.0,
+        lhs=_CART_LHS,
+        miss=_CART_DRIFT,
+    ),
+    Claim(
+        "72 deg, frictionless: the cart's position is not stabilized with C1 nor C2 (Fig. "
+        "9.12): 1 when C1's or C2's cart travels at most 1 cm over the last 10 s, else 0",
+        lambda m: _either(m, "wide"),
+        quote="Because of the model approximation and that no friction is assumed, the "
+        "position of the cart, shown in Fig. 9.12, is not stabilized in neither case.",
+        source="ch. 9.3, Fig. 9.12",
+        words=_CART_RULE,
+        n=0.0,
+        lhs=_CART_LHS,
+    ),
+    Claim(
+        "72 deg, frictionless: neither C1's nor C2's cart is stabilized (Fig. 9.12 caption): "
+        "1 when C1's or C2's cart travels at most 1 cm over the last 10 s, else 0",
+        lambda m: _either(m, "wide"),
+        quote="Neither of them is stabilized because no friction is assumed and the model is "
+        "approximated.",
+        source="ch. 9.3, Fig. 9.12 (caption)",
+        words=_CART_RULE,
+        n=0.0,
+        lhs=_CART_LHS,
+    ),
+)
+
 CASES = (
     Case("nominal", "15 deg, no noise", {"plant.dist": 0.0}),
     Case("noise", "15 deg, sinusoidal noise on xc'' and theta''", {"plant.dist": 1.0}),
@@ -390,6 +475,14 @@ READINGS = (
         claims=(0, 1, 2),
         quote="The parameters for the transforming function built in the RFPT (G_1) are set to "
         "B = -1, $A = 9 \\times 10^{-6}$, and $K = -10^5$.",
+    ),
+    Reading(
+        "sensor-only-noise",
+        "the sinusoids of the noise case corrupt only the measured response xc'' (the "
+        "'measurement noise'), not the plant's dynamics",
+        overrides={"plant.dist_dyn": 0.0},
+        quote="In the second example, some kind of measurement noise is assumed which is "
+        "represented by two sinusoidal waves added to the real system",
     ),
     Reading(
         "vector-form",
@@ -453,7 +546,7 @@ def make_experiment(
         error_fn=error_fn,
         error_names=("theta", "xc"),
         class_errors=("theta",),  # the controlled angle; the cart position is not tracked
-        claims=CLAIMS,
+        claims=CLAIMS + CART_CLAIMS,
         labels=LABELS,
         cases=CASES,
         figures=("tracking", "response", "control"),

@@ -561,11 +561,13 @@ def run_ledger(
     out: Path,
     fed: Sequence[Mapping[str, Any]] = (),
     log: Callable[[str], None] = print,
+    cpu: dict[str, float] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, float]]:
     """Run every experiment of ``names`` and its readings into ``out/runs``; return the records
-    and the wall time in seconds per experiment (readings included).  ``out`` is a fresh
-    directory (``scripts/reproduce_thesis.py`` gives its guarded temporary): a run directory
-    already there is refused, never replaced."""
+    and the wall time in seconds per experiment (readings included); ``cpu``, when given, gets
+    the process's CPU seconds per experiment (every thread's: what a loaded machine does not
+    distort).  ``out`` is a fresh directory (``scripts/reproduce_thesis.py`` gives its guarded
+    temporary): a run directory already there is refused, never replaced."""
     records: list[dict[str, Any]] = []
     times: dict[str, float] = {}
     loaded = {}
@@ -575,7 +577,7 @@ def run_ledger(
         except ExperimentError as e:
             log(f"skipped {name}: {e}")
     for name, exp in loaded.items():
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         summ = run_experiment(
             name, out=out / "runs" / name, trajectories=False, force=False, log=None
         )
@@ -597,9 +599,14 @@ def run_ledger(
             readings[r.name] = (r, rs["claims"])
         recs = experiment_records(name, summ["claims"], readings, fed, exp)
         times[name] = time.perf_counter() - t0
+        if cpu is not None:
+            cpu[name] = time.process_time() - c0
         for rec in recs:
             log(f"[{rec['verdict']}] {name} #{rec['index']}: {rec['claim'][:70]}")
-        log(f"{name}: {len(recs)} claims, {len(exp.readings)} readings, {times[name]:.1f} s")
+        log(
+            f"{name}: {len(recs)} claims, {len(exp.readings)} readings, {times[name]:.1f} s"
+            + (f" ({cpu[name]:.1f} s CPU)" if cpu is not None else "")
+        )
         records += recs
     return records, times
 
@@ -675,9 +682,11 @@ def render_markdown(
     records: Sequence[Mapping[str, Any]],
     before: Mapping[str, int] | None = None,
     times: Mapping[str, float] | None = None,
+    cpu: Mapping[str, float] | None = None,
 ) -> str:
     """``docs/claims.md``: the headline, the wording table, counts, the best reading per
-    experiment, the misprints, and one table per chapter."""
+    experiment, the misprints, and one table per chapter (with each experiment's wall
+    ``times`` and ``cpu`` seconds, readings included, where given)."""
     h = headline(records)
     thesis = [r for r in records if r.get("kind", "thesis") == "thesis"]
     checks = [r for r in records if r.get("kind") == "check"]
@@ -796,7 +805,10 @@ def render_markdown(
         for name, recs in exps.items():
             head = f"### {name}"
             if times and name in times:
-                head += f" ({times[name]:.0f} s with its readings)"
+                spent = f"{times[name]:.0f} s"
+                if cpu and name in cpu:
+                    spent += f" wall, {cpu[name]:.0f} s CPU,"
+                head += f" ({spent} with its readings)"
             lines += [
                 head,
                 "",

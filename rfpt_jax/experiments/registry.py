@@ -92,6 +92,9 @@ BUILTIN_INFO: dict[str, tuple[str, ExperimentInfo]] = {
     "ch6-duffing": (f"{_PKG}.ch6_duffing:EXPERIMENT", _builtin(
         "Two Duffing systems synchronized by PD, MRAC and the three RFPT types (ch. 6)",
         "e1", "e2")),
+    "ch6-duffing-disturbed": (f"{_PKG}.ch6_duffing:EXPERIMENT_DISTURBED", _builtin(
+        "ch. 6's Duffing synchronization by the RFPT-based C4-C6 without and with the "
+        "sine-wave disturbance forces of Fig. 6.2 (ch. 6.2)", "e1", "e2")),
     "ch7-double-pendulum": (f"{_PKG}.ch7_double_pendulum:EXPERIMENT", _builtin(
         "Cart + double pendulum on a spline: PID, RFPT (A fixed), RFPT + tuning (ch. 7)",
         "e", "e_d")),

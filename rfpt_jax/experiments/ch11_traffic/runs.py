@@ -65,10 +65,22 @@ def simulate_batch(
     substeps: int = SUBSTEPS,
 ) -> SimResult:
     """One compile for ``controller`` at cycle ``dt``; ``vmap`` over the parameter trees
-    (:func:`rfpt_jax.experiments.base.run_loop`, the loop of every run, sweep and tune)."""
-    ctrl = {"C1": c1, "C2": c2}[controller]("model")
+    (:func:`rfpt_jax.experiments.base.run_loop`, the loop of every run, sweep and tune).  The
+    jitted loop is kept per (controller, cycle, horizon, substeps, window), so the ledger's
+    readings of ch. 11, which change only parameter values, do not compile it again."""
     horizon = HORIZON.get(dt, 6.0) if horizon is None else horizon
     n_cycles = int(round(horizon / dt))
+    run = _batch_loop(controller, float(dt), n_cycles, substeps, tuple(map(float, window)))
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *[as_arrays(p) for p in params_list])
+    return run(stacked)
+
+
+@functools.cache
+def _batch_loop(
+    controller: str, dt: float, n_cycles: int, substeps: int, window: tuple[float, float]
+) -> Any:
+    """The jitted, vmapped loop of :func:`simulate_batch` (jax.jit caches by shapes)."""
+    ctrl = {"C1": c1, "C2": c2}[controller]("model")
 
     def run(p):  # the loop every run, sweep and tune calls, vmapped over the cases
         return run_loop(
@@ -82,8 +94,7 @@ def simulate_batch(
             save=True,
         )
 
-    stacked = jax.tree.map(lambda *a: jnp.stack(a), *[as_arrays(p) for p in params_list])
-    return jax.jit(jax.vmap(run))(stacked)
+    return jax.jit(jax.vmap(run))
 
 
 @functools.partial(jax.jit, static_argnames="substeps")
