@@ -111,6 +111,23 @@ CLAIMS = (
         words="almost one (single) line",
         lhs="C2/C1",
     ),
+    *(
+        Claim(
+            f"with C2 the {what} reduced considerably against C1's (Figs. 5.5-5.6): RMS {how} "
+            "C2/C1 at Lambda = 2",
+            lambda m, key=key: _rms(m, "C2", "Lambda=2", key) / _rms(m, "C1", "Lambda=2", key),
+            quote="The figures well reveal the improvement achieved by RFPT: with controller "
+            "C_1 the system responses differ from each other significantly, but with controller "
+            "C_2 the differences and the tracking error are reduced considerably.",
+            source="ch. 5.3, Figs. 5.5-5.6",
+            words="significantly / considerably / obvious (better, smaller, shorter)",
+            lhs="C2/C1",
+        )
+        for what, how, key in (
+            ("differences of the responses are", "response error", "rms_response_error"),
+            ("tracking error is", "vC2 - vC2~", "rms_e_vC2"),
+        )
+    ),
 )
 
 EXPERIMENT = Experiment(

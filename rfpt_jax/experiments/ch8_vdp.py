@@ -167,6 +167,26 @@ CLAIMS = (
         n=SHORT_S,
         lhs="longest episode (s)",
     ),
+    Claim(
+        "though chattering affects the system, C2's tracking error is significantly smaller "
+        "(Fig. 8.4): RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote="As it can be seen, though chattering affects the system, the tracking error "
+        "achieved by C_2 is significantly smaller.",
+        source="ch. 8.2, Fig. 8.4",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "with C2 the tracking error is significantly smaller, even with the chattering (Fig. "
+        "8.4 caption): RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote="With C_2 the tracking error is significantly smaller (even with the chattering "
+        "effect).",
+        source="ch. 8.2, Fig. 8.4 (caption)",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+    ),
 )
 
 
