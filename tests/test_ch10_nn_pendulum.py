@@ -92,7 +92,7 @@ def test_vector_response_is_fig_10_1s_q_dd():
 def test_vector_reading_c1_is_the_default_c1():
     """C1 under ``G2-on-vector`` realizes the same force as the default C1 (only the recorded
     desired response is the vector), so its trajectory is the default's, bit for bit."""
-    s = dataclasses.replace(ch10.EXPERIMENT.settings, horizon=0.3)
+    s = dataclasses.replace(ch10.EXPERIMENT.settings, horizon=0.3, window_start=0.0)
     p = base.case_params(ch10.PARAMS, ch10.EXPERIMENT.case("disturbed"))
     a = base.simulate_controller(ch10.EXPERIMENT, "C1", p, s).result.trajectory
     b = base.simulate_controller(ch10.EXPERIMENT_VECTOR, "C1", p, s).result.trajectory

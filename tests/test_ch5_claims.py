@@ -74,10 +74,15 @@ def test_chua_claims(chua):
     # G2's contraction: |G'| = |1 + A K B f'| = |1 - 1e-4 * 1e4 * C2^/C2~| = 0.25
     assert c2["max_abs_dG"] == pytest.approx(0.25, abs=2e-3)
     # the thesis's words: "far better" (C2/C1 <= 1/10), "better" (< 1), "similar performance
-    # ... cannot be achieved" (> 4/3), "almost one straight line" (<= 1/10)
-    assert [h for h, _ in _claims(chua)] == [True, True, True, True]
+    # ... cannot be achieved" (> 4/3), "almost one straight line" (<= 1/10), and the two
+    # things "reduced considerably" says (<= 1/2): the responses' differences, the error
+    assert [h for h, _ in _claims(chua)] == [True] * 6
     measured = [v for _, v in _claims(chua)]
     assert measured[0] == pytest.approx(c2["rms_e_vC2"] / c1["rms_e_vC2"], rel=1e-12)
+    assert measured[4] == pytest.approx(
+        c2["rms_response_error"] / c1["rms_response_error"], rel=1e-12
+    )
+    assert measured[5] == measured[0]
 
 
 # ------------------------------------------------------------------------------ ch5-fhn

@@ -73,4 +73,10 @@ def test_form_is_a_named_choice(runs):
     assert scalar["rms_e"] == pytest.approx(vector["rms_e"], rel=0.2)
     with pytest.raises(ValueError, match="unknown form"):
         make_experiment("matrix")
-    assert [r.name for r in EXPERIMENT.readings] == ["scalar-form", "zeta-saturates"]
+    assert [r.name for r in EXPERIMENT.readings] == [
+        "scalar-form", "v-zeta-10", "beta-0.9", "eps-0.003", "zeta-saturates"
+    ]  # fmt: skip
+    # the open choices' readings each move one parameter of G1's VS wrapper or tuning
+    assert {k for r in EXPERIMENT.readings[1:4] for k in r.overrides} == {
+        "rfpt.G1.v_zeta", "rfpt.G1.beta", "rfpt.G1.eps"
+    }  # fmt: skip

@@ -344,12 +344,14 @@ def _one_line(capsys) -> str:
 def _fake_ledger(calls: list):
     """``run_ledger`` without simulating: one run directory per experiment and one claim."""
 
-    def run(chosen, out, fed, log=print):
+    def run(chosen, out, fed, log=print, cpu=None):
         calls.append(out)
         for name in chosen:
             (out / "runs" / name).mkdir(parents=True)
             (out / "runs" / name / "summary.json").write_text("{}")
         recs = [claim_record(n, 0, f"{n} claim", 0.5, True) for n in chosen]
+        if cpu is not None:
+            cpu.update({n: 0.25 for n in chosen})
         return recs, {n: 0.0 for n in chosen}
 
     return run
@@ -412,10 +414,13 @@ def test_ledger_outputs_are_guarded(tmp_path, capsys, monkeypatch):
     assert mod.main(["--out", str(new), *base]) == 0
     assert json.loads((new / "claims.json").read_text())[0]["claim"] == "ch5-chua claim"
     assert outputs.marker_command(new) == "ledger" and (new / "runs/ch5-chua").is_dir()
+    meta = json.loads((new / "ledger.json").read_text())  # CPU seconds beside the wall's
+    assert meta["cpu_s"] == {"ch5-chua": 0.25} and meta["total_cpu_s"] >= 0.0
     assert (mod.DOCS / "claims.md").read_bytes() == repo_docs
     # its own output is replaced; --force replaces the user's directory
     assert mod.main(["--out", str(new), "--docs", str(tmp_path / "c.md"), *base]) == 0
     assert "ch5-chua claim" in (tmp_path / "c.md").read_text()
+    assert "### ch5-chua (0 s wall, 0 s CPU, with its readings)" in (tmp_path / "c.md").read_text()
     assert mod.main(["--out", str(o), "--force", *base]) == 0
     assert not (o / "runs/ch5-chua/notes.txt").exists() and outputs.marker_command(o) == "ledger"
     assert (mod.DOCS / "claims.md").read_bytes() == repo_docs
