@@ -179,7 +179,7 @@ def tune(
             f"start {s} stopped at step {result.stopped_at[s]}: {result.status[s]} "
             "(reported in tuned.json)"
         )
-    cost = gradient_cost(problem)
+    cost = gradient_cost(problem, result=result)
     summary = report.summarize(problem, result, cost, {"total": time.perf_counter() - t0})
     best = start(result.best_theta, summary["best_start"])
     with atomic_directory(out, "tune", force=force, protect=protect) as tmp:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import resource
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import jax
@@ -94,6 +94,11 @@ class TuneResult:
     #: per start, how many times its random point was redrawn (non-finite objective or
     #: gradient there); always 0 for the config's ``init`` and for points passed in
     redraws: list[int] | None = None
+    #: the compiled optimisation step and the arguments of its first call (the starts, their
+    #: optimiser state), which :func:`gradient_cost` times instead of compiling the gradient
+    #: a second time
+    step_program: Any = field(default=None, repr=False, compare=False)
+    step_args: tuple = field(default=(), repr=False, compare=False)
 
 
 def _finite_tree(tree) -> jax.Array:
@@ -173,6 +178,7 @@ def optimise(
     state = jax.vmap(opt.init)(theta)
     theta_init = jax.tree.map(np.asarray, theta)
     scale = jnp.asarray(np.where(np.isfinite(j0) & (j0 > 0), j0, 1.0))
+    first_call = (theta, state, active, scale)
 
     history = np.full((cfg.steps + 1, n), np.nan)
     best_obj = np.full(n, np.inf)
@@ -218,6 +224,8 @@ def optimise(
         step_s=t_steps / steps_run,
         compile_s=compile_s,
         redraws=redraws,
+        step_program=step_c,
+        step_args=first_call,
     )
 
 
@@ -238,24 +246,39 @@ def start(theta: Mapping[str, Any], s: int) -> dict[str, Any]:
 # ------------------------------------------------------------------------------ cost
 
 
-def gradient_cost(problem: Problem, repeats: int = 3) -> dict[str, Any]:
+def gradient_cost(
+    problem: Problem, repeats: int = 3, result: TuneResult | None = None
+) -> dict[str, Any]:
     """Wall time of one gradient (value and gradient, in the problem's mode) relative to one
     forward run of the objective (the plain loop: no checkpointing, no custom VJP), and XLA's
-    temporary memory of each (one start, all scenarios), with the checkpoint segment used."""
-    theta = problem.theta0
-    fwd = jax.jit(problem.forward_objective).lower(theta).compile()
-    grad = jax.jit(problem.value_and_grad).lower(theta, 1.0).compile()
+    temporary memory of each, with the checkpoint segment used.
+
+    Without ``result``: one start (``theta0``), all scenarios, each program compiled here.
+    With the ``result`` of :func:`optimise`: its own compiled step (value, gradient and
+    optimiser update of every start; the update is a few vector operations) against a forward
+    run of the same starts, so the tune compiles its gradient once (issue 26); times are per
+    start (``starts_timed``)."""
+    if result is None or result.step_program is None:
+        theta, n = problem.theta0, 1
+        fwd = jax.jit(problem.forward_objective).lower(theta).compile()
+        grad = jax.jit(problem.value_and_grad).lower(theta, 1.0).compile()
+        grad_args: tuple = (theta, 1.0)
+    else:
+        grad, grad_args = result.step_program, result.step_args
+        theta = grad_args[0]
+        n = jax.tree.leaves(theta)[0].shape[0]
+        fwd = jax.jit(jax.vmap(problem.forward_objective)).lower(theta).compile()
 
     def best(f, *args):
-        jax.block_until_ready(f(theta, *args))
+        jax.block_until_ready(f(*args))
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            jax.block_until_ready(f(theta, *args))
+            jax.block_until_ready(f(*args))
             times.append(time.perf_counter() - t0)
-        return min(times)
+        return min(times) / n
 
-    tf, tg = best(fwd), best(grad, 1.0)
+    tf, tg = best(fwd, theta), best(grad, *grad_args)
     return {
         "gradient_mode": problem.gradient,
         "forward_s": tf,
@@ -263,6 +286,7 @@ def gradient_cost(problem: Problem, repeats: int = 3) -> dict[str, Any]:
         "gradient_over_forward": tg / tf,
         "forward_temp_bytes": _temp_bytes(fwd),
         "gradient_temp_bytes": _temp_bytes(grad),
+        "starts_timed": n,
         "checkpoint_cycles": problem.config.checkpoint if problem.gradient == "reverse" else 0,
         "n_cycles": problem.config.n_cycles,
         "n_params": problem.config.n_params,
