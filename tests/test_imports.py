@@ -72,6 +72,9 @@ def test_report_imports_no_jax(tmp_path):
     assert (tmp_path / "s" / "stability.png").is_file()
     assert _loaded(mods, NO_JAX) == []
     assert "rfpt_jax.experiments.ch6_duffing" not in mods  # static metadata, no chapter
+    # the store is read with zarr into numpy (rfpt_jax.sweep.arrays), the figures drawn
+    # without pyplot
+    assert _loaded(mods, ("xarray", "pandas", "dask", "matplotlib.pyplot")) == []
 
 
 def test_run_imports_no_sweep_or_tune(tmp_path):

@@ -53,6 +53,7 @@ __getattr__, __dir__, __all__ = lazy.attach(
         "use_all_cpu_cores": "rfpt_jax.sweep.xla_flags",
     },
     submodules=(
+        "arrays",
         "atlas",
         "config",
         "dims",

@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import xarray as xr
 import zarr
 from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.lines import Line2D
@@ -44,7 +43,7 @@ from rfpt_jax.errors import ReportError as ReportError
 from rfpt_jax.experiments.registry import ExperimentError, info
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
-from rfpt_jax.sweep import markers
+from rfpt_jax.sweep import arrays, markers
 from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH
 
 CLASS_COLORS = {
@@ -391,7 +390,7 @@ def write_report(directory: str | Path) -> Path:
     if not store.exists():
         raise ReportError(f"{str(directory)!r} holds no sweep (no results.zarr)")
     try:
-        ds = xr.open_zarr(store, chunks=None).load()  # numpy arrays, no dask graph
+        ds = arrays.open_store(store)  # numpy arrays: no xarray, pandas or dask imported
         for key in ("experiment", "controller", "window", "config", "horizon", "tolerance"):
             if key not in ds.attrs:
                 raise KeyError(f"attribute {key!r} missing")
@@ -440,12 +439,20 @@ def write_report(directory: str | Path) -> Path:
         var, what = f"rms_{class_errors[0]}", f"RMS of {class_errors[0]}"
     else:
         var, what = "max_rms", f"max RMS of ({', '.join(class_errors)})"
-        ds["max_rms"] = ds[[f"rms_{e}" for e in class_errors]].to_array("error").max("error")
-    _heatmaps(ds, var, directory / "log10_rms.png", f"{who}: log10 {what} {over}", labels=labels)
+        first = ds[f"rms_{class_errors[0]}"]
+        stacked = np.stack([ds[f"rms_{e}"].transpose(*first.dims).values for e in class_errors])
+        # NaN-skipping, as xarray's max: a point is NaN only where every error is
+        ds["max_rms"] = arrays.Var(first.dims, np.fmax.reduce(stacked, axis=0))
+    main = f"{who}: log10 {what} {over}"
+    _heatmaps(ds, var, directory / "log10_rms.png", main, labels=labels)
     per_error = [e for e in errors if len(errors) > 1]
     for e in per_error:
-        _heatmaps(ds, f"rms_{e}", directory / f"log10_rms_{e}.png",
-                  f"{who}: log10 RMS of {e} {over}", labels=labels)  # fmt: skip
+        title, path = f"{who}: log10 RMS of {e} {over}", directory / f"log10_rms_{e}.png"
+        if (f"rms_{e}", title) == (var, main):  # the same figure as log10_rms.png: a copy
+            with atomic_file(path) as tmp:
+                tmp.write_bytes((directory / "log10_rms.png").read_bytes())
+        else:
+            _heatmaps(ds, f"rms_{e}", path, title, labels=labels)
     contour_var, contour_label = boundary_var(ds)
     norm = "spectral radius" if contour_var == "rho_contractive" else "induced 2-norm"
     for v in extra:
