@@ -1,7 +1,8 @@
-"""A tune traces its closed loop once per variant and compiles each program once (issue 26):
-the objective, its gradient (``vmap`` ped over the starts), the forward run that
-:func:`rfpt_jax.tune.gradient_cost` times and the RMS table all reuse one jitted trace of the
-loop over the scenarios, instead of tracing diffrax's loop again for each of them."""
+"""A tune compiles each of its programs once (issue 26): the optimisation step (value,
+gradient and update of every start) serves the first evaluation, the redraws, every step and
+the final evaluation, and :func:`rfpt_jax.tune.gradient_cost` times that same compiled step
+instead of tracing and compiling the gradient a second time; each program traces the closed
+loop once."""
 
 from __future__ import annotations
 
@@ -48,28 +49,17 @@ def loop_traces(monkeypatch):
     return traced
 
 
-def test_a_tune_traces_its_loop_once_and_compiles_each_program_once(loop_traces, tmp_path, caplog):
+def test_a_tune_compiles_each_program_once(loop_traces, tmp_path, caplog):
     cfg = tune.parse_config(SHORT | {"gradient": "forward"})
     with caplog.at_level(logging.WARNING), jax.log_compiles(True):
         summary = tune.tune(cfg, tmp_path / "t", log=None)
-    assert loop_traces == [False]  # the plain loop, traced once for every program
     compiled = Counter(
         m.group(1) for r in caplog.records if (m := COMPILING.search(r.getMessage()))
     )
     assert {name: compiled[name] for name in PROGRAMS} == PROGRAMS
+    # one trace of the plain loop (forward mode) per compiled program, none for a gradient
+    # program of its own
+    assert loop_traces == [False] * sum(PROGRAMS.values())
     assert summary["cost"]["starts_timed"] == 2
     assert summary["cost"]["gradient_over_forward"] > 1.0
     assert summary["objective_final"] <= summary["objective_initial"]
-
-
-def test_reverse_mode_traces_two_loops(loop_traces):
-    """Reverse mode: the checkpointed loop with the NaN-safe VJP for the gradient (``jax.grad``
-    traces the objective once), the plain one for the forward run and the RMS table, each
-    traced once whatever calls it (tracing only, no compile)."""
-    pr = tune.build_problem(tune.parse_config(SHORT | {"gradient": "reverse"}))
-    starts = tune.initial_points(pr.config, pr.theta0)
-    jax.make_jaxpr(pr.objective)(pr.theta0)
-    jax.make_jaxpr(jax.vmap(pr.objective))(starts)
-    jax.make_jaxpr(pr.forward_objective)(pr.theta0)
-    jax.make_jaxpr(pr.scenario_rms)(pr.theta0)
-    assert loop_traces == [True, False]

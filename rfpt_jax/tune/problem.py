@@ -4,7 +4,6 @@ coordinates), ``vmap`` ped over the scenarios, and its gradient in the config's 
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -122,12 +121,13 @@ def build_problem(cfg: TuneConfig) -> Problem:
 
     mode = cfg.gradient_mode
 
-    def metrics(theta, p, reverse):
+    def metrics(theta, p, differentiable=True):
         for spec in cfg.params:
             p = replace_leaf(p, spec.path, spec.from_z(theta[spec.name]))
         # reverse mode: segments under jax.checkpoint and the NaN-safe custom VJP; forward mode
         # stores nothing per cycle and has no use for either (a custom VJP has no JVP; the
         # loop's select keeps a diverged cycle's tangents out, see rfpt_jax.tune.gradient)
+        reverse = differentiable and mode == "reverse"
         res = run_loop(
             exp,
             controller,
@@ -142,7 +142,8 @@ def build_problem(cfg: TuneConfig) -> Problem:
         )
         return res.metrics
 
-    def one(m):
+    def one(theta, p, differentiable=True):
+        m = metrics(theta, p, differentiable)
         n = jnp.maximum(m.count, 1).astype(float)
         j = sum(w * m.sum_sq[i] for i, w in zip(obj.errors, obj.weights, strict=True)) / n
         if obj.effort:
@@ -152,20 +153,11 @@ def build_problem(cfg: TuneConfig) -> Problem:
         return jnp.where(m.diverged | (m.count == 0), jnp.inf, j)
 
     def make(scen_tree):
-        # the loop over the scenarios is traced once per variant (reverse: checkpointed with
-        # the NaN-safe VJP; plain) and jitted: the objective, its gradient (vmap ped over the
-        # starts, jvp or vjp of the jitted loop), the forward run gradient_cost times and the
-        # RMS table all reuse that one trace, so each program traces the loop once (issue 26)
-        @functools.partial(jax.jit, static_argnums=1)
-        def scenario_metrics(theta, reverse):
-            return jax.vmap(lambda p: metrics(theta, p, reverse))(scen_tree)
-
         def objective(theta, differentiable=True):
-            m = scenario_metrics(theta, differentiable and mode == "reverse")
-            return jnp.mean(jax.vmap(one)(m))
+            return jnp.mean(jax.vmap(lambda p: one(theta, p, differentiable))(scen_tree))
 
         def scenario_rms(theta):
-            m = scenario_metrics(theta, False)
+            m = jax.vmap(lambda p: metrics(theta, p, differentiable=False))(scen_tree)
             return jnp.where(m.diverged[:, None], jnp.inf, m.rms)
 
         return objective, scenario_rms
