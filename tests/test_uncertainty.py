@@ -174,12 +174,15 @@ def test_uncertainty_section_not_a_table(tmp_path, capsys):
     assert err.count("\n") == 1 and "uncertainty: expected an [uncertainty] table" in err
 
 
-def test_composite_refused_in_one_line(tmp_path, capsys):
-    text = BASE.replace('controller = "C6"', 'controllers = ["C5", "C6"]') + UNC
-    cfg = _write(tmp_path, text)
+def test_a_controllers_own_transform_is_not_sampled_with_several(tmp_path, capsys):
+    """With ``controllers = [...]`` every controller sees the same draws of the same paths, so
+    ``rfpt.A`` (each controller's own transform) is refused in one line."""
+    text = BASE.replace('controller = "C6"', 'controllers = ["C5", "C6"]')
+    text = text.replace('"rfpt.A" = { values = [1e-2, 2.5e-2] }\n', "")
+    cfg = _write(tmp_path, text + UNC + '"rfpt.A" = { relative = 0.1 }\n')
     assert cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not yet combined" in err
+    assert err.count("\n") == 1 and "each controller's own transform" in err, err
 
 
 # One uniform parameter: at the thesis point the RMS of e1 falls monotonically with the

@@ -15,6 +15,12 @@ several are swept, a boolean ``computed`` for refined sweeps, and in ``attrs`` t
 ``complete``, the summed ``timings``, ``computed_fraction`` and, with ``theory = true``, the
 band's shares (:func:`rfpt_jax.sweep.theory.band_shares`).  A config without ``controllers``
 and ``[refine]`` runs exactly as before (:func:`rfpt_jax.sweep.run.run_sweep`).
+
+Under ``[uncertainty]`` (issue #27, ``docs/uncertainty.md``) every part runs on the same
+draws: a dense part's ``samples.zarr`` is reduced into its own ``results.zarr``; a refined
+part's levels compute every sample of their new grid points and split cells on the corners'
+``p_converged`` (:func:`rfpt_jax.sweep.refine.split_cells_p`).  The assembled reduction is
+marked as a whole in ``DIR/results_done.json`` (:func:`rfpt_jax.sweep.markers.store_record`).
 """
 
 from __future__ import annotations
@@ -34,9 +40,11 @@ import xarray as xr
 from rfpt_jax.config import DEFAULTS
 from rfpt_jax.outputs import write_json
 from rfpt_jax.resources import available_memory, human_bytes
+from rfpt_jax.stability import CLASSES
 from rfpt_jax.sweep import geometry, markers, refine, run, scaleout, store
 from rfpt_jax.sweep.config import CONTROLLER_DIM, SweepConfig, SweepConfigError, load_config
 from rfpt_jax.sweep.theory import band_shares
+from rfpt_jax.sweep.uncertainty import SAMPLE, summarize, wilson
 
 PARTS = "parts"
 LEVELS = "levels"
@@ -185,8 +193,8 @@ def run_parts(
     :func:`rfpt_jax.sweep.store.sweep_directory`) and assemble ``out/results.zarr``."""
     log = log or (lambda line: None)
     _claim(cfg, out, chunk)
-    for derived in (out / "results.zarr", out / store.MARKS):  # from the parts; rebuilt below
-        store._remove(derived)
+    for derived in (out / "results.zarr", out / store.MARKS, store.summary_mark(out)):
+        store._remove(derived)  # from the parts; rebuilt below
     names = cfg.controllers or (cfg.controller,)
     parts, timings = [], []
     for name in names:
@@ -194,17 +202,36 @@ def run_parts(
         ds, t = _run_controller(sub, out / PARTS / name, chunk, runner, log)
         parts.append(ds)
         timings.append(t)
+    unc = cfg.uncertainty
     if cfg.controllers:
+        if unc is not None:  # reduced parts: the same draws (coordinates), n_samples scalar
+            parts = [p.drop_vars("n_samples") for p in parts]
         ds = xr.concat(parts, dim=CONTROLLER_DIM, coords="minimal", compat="override")
         ds = ds.assign_coords({CONTROLLER_DIM: list(names)})
-        ds = ds.transpose(*[a.name for a in cfg.axes], CONTROLLER_DIM)  # controller last
+        grid = [a.name for a in cfg.grid_axes]
+        ds = ds.transpose(*grid, ..., CONTROLLER_DIM)  # controller last, sample before it
+        if unc is not None:
+            ds["n_samples"] = unc.samples
     else:
         ds = parts[0]
     ds.attrs = _attrs(cfg, ds, names, timings)
     store.write_store(ds, out / "results.zarr")
     _mark_assembly(cfg, out)
-    classes, counts = np.unique(ds.stability.values, return_counts=True)
-    return AtlasPlan(cfg, out, {str(c): int(n) for c, n in zip(classes, counts, strict=True)})
+    return AtlasPlan(cfg, out, _counts(ds, unc))
+
+
+def _counts(ds: xr.Dataset, unc) -> dict[str, int]:
+    """Closed loops per class: points of the grid, or grid points x samples of a reduced
+    ``[uncertainty]`` result (``p_<class> x N``)."""
+    if unc is None or "stability" in ds:
+        classes, counts = np.unique(ds.stability.values, return_counts=True)
+        return {str(c): int(n) for c, n in zip(classes, counts, strict=True)}
+    out = {}
+    for c in CLASSES:
+        n = int(np.rint(ds[f"p_{c}"].values * unc.samples).sum())
+        if n:
+            out[c] = n
+    return out
 
 
 def assembled_vars(cfg: SweepConfig) -> list[str]:
@@ -218,6 +245,9 @@ def _mark_assembly(cfg: SweepConfig, out: Path) -> None:
     recorded from the store as read back, so ``rfpt report`` verifies the assembly as it does
     a plain sweep's blocks (:mod:`rfpt_jax.sweep.markers`)."""
     group = store._open_group(out / "results.zarr")
+    if cfg.uncertainty is not None:  # a reduced result: every array, as a plain one's
+        write_json(store.summary_mark(out), markers.store_record(group))
+        return
     names = assembled_vars(cfg)
     whole = tuple(slice(0, n) for n in group[names[0]].shape)
     (out / store.MARKS).mkdir(exist_ok=True)
@@ -243,7 +273,13 @@ def _attrs(cfg: SweepConfig, ds, names, timings) -> dict[str, Any]:
         attrs["refine_levels"] = cfg.refine.levels
         attrs["refine_threshold"] = cfg.refine.threshold
         attrs["computed_fraction"] = float(ds.computed.values.mean())
-    if cfg.theory:
+    if cfg.uncertainty is not None:
+        attrs["samples"] = cfg.uncertainty.samples
+        attrs["seed"] = cfg.uncertainty.seed
+        attrs["level"] = cfg.uncertainty.level
+        attrs["uncertainty"] = json.dumps(cfg.source["uncertainty"], default=str)
+        attrs["sampled_paths"] = list(cfg.uncertainty.paths)
+    elif cfg.theory:  # (an [uncertainty] part's samples.zarr holds its own shares)
         per = {}
         for name in names:
             sub = ds.sel({CONTROLLER_DIM: name}) if cfg.controllers else ds
@@ -267,16 +303,22 @@ def _run_controller(
     if cfg.refine is None:
         plan = store.prepare(cfg, out, chunk, log=log)
         runner(cfg, plan)
-        ds = xr.open_zarr(plan.store).load()
+        ds = xr.open_zarr(plan.result).load()  # under [uncertainty]: the part's reduction
         return ds, {"levels": [_level_timings(plan, cfg.size)]}
     return _run_levels(cfg, out, chunk, runner, log)
 
 
 def _run_levels(cfg, out, chunk, runner, log):
-    shape = cfg.shape
+    """The refinement levels of one controller (:mod:`.refine`) and its dataset on the finest
+    grid.  Under ``[uncertainty]`` a level computes every sample of its grid points, a cell
+    splits on its corners' ``p_converged`` (:func:`rfpt_jax.sweep.refine.split_cells_p`) and
+    the result is the reduction of the filled per-sample grid."""
+    unc = cfg.uncertainty
+    n = 1 if unc is None else unc.samples  # closed loops per grid point
+    shape = cfg.shape if unc is None else cfg.shape[:-1]  # the refined grid
     levels = cfg.refine.levels
     names = store._result_vars(cfg)
-    flat: dict[str, np.ndarray] = {}
+    flat: dict[str, np.ndarray] = {}  # (grid points, n) of every variable
     known = np.zeros(shape, dtype=bool)
     primary = next(v for v in names if v.startswith("rms_"))
     splits: list[np.ndarray] = []
@@ -284,42 +326,55 @@ def _run_levels(cfg, out, chunk, runner, log):
     points = refine.base_points(shape, levels)
     # blocks of at most the base level's size: levels at least that large share its batch
     # shape, so in one process they compile once
-    chunk = min(chunk, int(points.size))
+    chunk = min(chunk, int(points.size) * n)
     active = None
     for level in range(levels + 1):
         if level > 0:
             step = refine.level_step(levels, level)
-            stab = flat["stability"].reshape(shape)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lrms = np.log10(flat[primary].reshape(shape))
             if active is None:
                 cells = ((shape[0] - 1) // step, (shape[1] - 1) // step, *shape[2:])
                 active = np.ones(cells, dtype=bool)
-            split = refine.split_cells(stab, lrms, active, step, cfg.refine.threshold)
+            if unc is None:
+                stab = flat["stability"].reshape(shape)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    lrms = np.log10(flat[primary].reshape(shape))
+                split = refine.split_cells(stab, lrms, active, step, cfg.refine.threshold)
+            else:
+                k = (flat["stability"] == "converged").sum(axis=1).reshape(shape)
+                lo, hi = wilson(k, n)
+                split = refine.split_cells_p(k / n, lo, hi, active, step, unc.level)
             splits.append(split)
             points = refine.new_points(split, step, known)
             active = refine.children(split)
             if points.size == 0:
                 break
+        # the engine's flat indices into cfg.shape: every sample of every new grid point
+        engine = (points[:, None] * n + np.arange(n)[None, :]).ravel()
         d = out / LEVELS / f"L{level}"
-        _discard_stale(d, store.plan_digest(cfg, points), log)
-        plan = store.prepare(cfg, d, chunk, log=log, points=points)
+        _discard_stale(d, store.plan_digest(cfg, engine), log)
+        plan = store.prepare(cfg, d, chunk, log=log, points=engine)
         runner(cfg, plan)
         data = store.read_block(store._open_group(plan.store), names, (slice(None),))
         for v in names:
             if v not in flat:
                 fill = False if markers.is_bool_var(v) else ("" if v == "stability" else np.nan)
                 dtype = data[v].dtype
-                flat[v] = np.full(math.prod(shape), fill, dtype=dtype)
-            flat[v][points] = data[v]
+                flat[v] = np.full((math.prod(shape), n), fill, dtype=dtype)
+            flat[v][points] = data[v].reshape(len(points), n)
         known.flat[points] = True
-        timings.append(_level_timings(plan, int(points.size)))
+        timings.append(_level_timings(plan, int(engine.size)))
     src = refine.fill_source(shape, levels, splits, known)
-    dims = [a.name for a in cfg.axes]
-    coords = {a.name: (a.name, a.values, {"path": a.path or ""}) for a in cfg.axes}
-    data_vars = {v: (dims, flat[v][src]) for v in names}
-    data_vars["computed"] = (dims, known)
-    return xr.Dataset(data_vars, coords=coords), {"levels": timings}
+    dims = [a.name for a in cfg.grid_axes]
+    coords = {a.name: (a.name, a.values, {"path": a.path or ""}) for a in cfg.grid_axes}
+    if unc is None:
+        data_vars = {v: (dims, flat[v][src, 0]) for v in names}
+        data_vars["computed"] = (dims, known)
+        return xr.Dataset(data_vars, coords=coords), {"levels": timings}
+    coords[SAMPLE] = (SAMPLE, np.arange(n), {"path": SAMPLE})
+    samples = xr.Dataset({v: ([*dims, SAMPLE], flat[v][src]) for v in names}, coords=coords)
+    ds = summarize(samples, unc, cfg.exp.error_names)
+    ds["computed"] = (dims, known)
+    return ds, {"levels": timings}
 
 
 def _discard_stale(directory: Path, digest: str, log: Callable[[str], None]) -> None:

@@ -31,7 +31,8 @@ The stability atlas (issue #16, ``docs/atlas.md``) adds:
 
 Parameter uncertainty (issue #27, ``docs/uncertainty.md``): ``[uncertainty]`` with
 ``samples = N``, ``seed`` and one distribution per parameter path
-(:mod:`rfpt_jax.sweep.uncertainty`); the engine runs the draws as a last grid axis ``sample``.
+(:mod:`rfpt_jax.sweep.uncertainty`); the engine runs the draws as a last grid axis ``sample``
+(with ``controllers`` and ``[refine]`` too: every part on the same draws).
 
 ``experiment`` is a name, ``package.module:ATTR`` or ``path/to/file.py:ATTR`` relative to the
 config file (:func:`rfpt_jax.config.run_section`).
@@ -169,7 +170,9 @@ class SweepConfig:
         """The same grid for one controller alone (no ``controller`` dimension): ``rfpt.*``
         axes are resolved for it (``path = None`` where it has no transform)."""
         axes = tuple(
-            replace(a, path=_path(self.exp, controller, a.name, f"grid.{a.name!r}"))
+            a
+            if a.path == SAMPLE  # the draws' index: the same for every controller
+            else replace(a, path=_path(self.exp, controller, a.name, f"grid.{a.name!r}"))
             for a in self.axes
         )
         return replace(self, controller=controller, controllers=None, axes=axes)
@@ -323,13 +326,8 @@ def parse_config(
             raise SweepConfigError(f"{where}: sets {path} a second time")
         levels = refine.levels if refine is not None and k < 2 else None
         axes.append(_axis(axis_name, path, spec, levels))
-    unc = _uncertainty(source.get("uncertainty"), exp, run.controller, axes)
+    unc = _uncertainty(source.get("uncertainty"), exp, run.controller, axes, controllers)
     if unc is not None:
-        if controllers is not None or refine is not None:
-            raise SweepConfigError(
-                "uncertainty: not yet combined with controllers = [...] or [refine]; sweep one "
-                "controller over a plain grid"
-            )
         axes.append(Axis(SAMPLE, SAMPLE, np.arange(unc.samples, dtype=float)))
     cfg = SweepConfig(
         experiment=exp.name,
@@ -373,8 +371,16 @@ def _path(
     )
 
 
-def _uncertainty(section: Any, exp: Experiment, controller: str, axes: list[Axis]):
-    """``[uncertainty]`` resolved against the experiment (:mod:`.uncertainty`)."""
+def _uncertainty(
+    section: Any,
+    exp: Experiment,
+    controller: str,
+    axes: list[Axis],
+    controllers: tuple[str, ...] | None = None,
+):
+    """``[uncertainty]`` resolved against the experiment (:mod:`.uncertainty`).  With several
+    controllers every one sees the same draws of the same paths, so a controller's own
+    transform (``rfpt.A``) is not sampled."""
     if section is not None and isinstance(exp.params.get(SAMPLE), Mapping):
         raise SweepConfigError(f"uncertainty: {exp.name} has a parameter group {SAMPLE!r}")
     if any(a.name == SAMPLE for a in axes):
@@ -383,6 +389,11 @@ def _uncertainty(section: Any, exp: Experiment, controller: str, axes: list[Axis
     def resolve(name: str, where: str) -> str:
         if name in (MISMATCH, SAMPLE, CONTROLLER_DIM):
             raise SweepConfigError(f"{where}: not a parameter path")
+        if controllers is not None and name.split(".")[0] == "rfpt" and name.count(".") == 1:
+            raise SweepConfigError(
+                f"{where}: names each controller's own transform; with controllers = [...] "
+                "sample plant, model or initial-state paths (or sweep one controller)"
+            )
         return short_path(exp, controller, name, where, SweepConfigError, leaf=True,
                           require_key=True)  # fmt: skip
 

@@ -23,6 +23,9 @@ from rfpt_jax.sweep.geometry import block_id, blocks
 
 #: the directory of per-block done-markers inside a sweep's ``--out``
 MARKS = "blocks_done"
+#: the done-marker of a derived whole store (the reduced ``DIR/results.zarr`` of an
+#: ``[uncertainty]`` sweep, :func:`store_record`)
+SUMMARY_MARK = "results_done.json"
 
 #: metric variables of a sweep result (float unless listed in ``BOOL_VARS``); ``max_abs_dG``,
 #: ``noncontractive_fraction`` and ``contractive`` are on the induced 2-norm of the iteration's
@@ -79,14 +82,48 @@ def block_record(arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
         h.update(arr.dtype.str.encode())
         h.update(arr.tobytes())
     primary = next(v for v in arrays if v.startswith("rms_"))
-    classes, counts = np.unique(arrays["stability"], return_counts=True)
+    stability = arrays.get("stability", np.zeros(0, dtype="<U1"))  # a reduced store has none
+    classes, counts = np.unique(stability, return_counts=True)
     return {
         "points": int(arrays[primary].size),
         "finite_rms": int(np.isfinite(arrays[primary]).sum()),
-        "classified": int((arrays["stability"] != "").sum()),
+        "classified": int((stability != "").sum()),
         "classes": {str(c): int(n) for c, n in zip(classes, counts, strict=True)},
         "sha256": h.hexdigest(),
     }
+
+
+def store_arrays(group) -> dict[str, np.ndarray]:
+    """Every array of a zarr group (data and coordinates, the draws of an ``[uncertainty]``
+    sweep among them), whole, by sorted name."""
+    return {str(v): np.ascontiguousarray(group[v][...]) for v in sorted(group.array_keys())}
+
+
+def store_record(group) -> dict[str, Any]:
+    """The done-marker of a whole derived store (``DIR/results.zarr`` of an ``[uncertainty]``
+    sweep): :func:`block_record` of every array (:func:`store_arrays`), with their names."""
+    arrays = store_arrays(group)
+    return {"variables": list(arrays), **block_record(arrays)}
+
+
+def check_store(store: Path, mark: Path) -> str | None:
+    """``None`` if the whole ``store`` matches its :func:`store_record` marker ``mark``, else
+    what is wrong (a missing or unreadable marker or store, an array added, lost or changed)."""
+    try:
+        recorded = json.loads(mark.read_text())
+    except Exception as e:  # missing or unreadable marker
+        return "no done-marker" if isinstance(e, FileNotFoundError) else "unreadable done-marker"
+    try:
+        found = store_record(zarr.open_group(str(store), mode="r"))
+    except Exception as e:  # a store, array or chunk that does not read (zarr, blosc, OS)
+        return f"unreadable ({type(e).__name__})"
+    if found == recorded:
+        return None
+    if not isinstance(recorded, dict):
+        return "unreadable done-marker"
+    if found["variables"] != recorded.get("variables"):
+        return "its arrays differ from its marker"
+    return "data differs from its marker"
 
 
 def verify_block(mark: Path, group, names: Sequence[str], sl: tuple[slice, ...]) -> bool:

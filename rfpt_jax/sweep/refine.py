@@ -74,6 +74,29 @@ def split_cells(
     return active & (differ | mixed | (spread > threshold))
 
 
+def split_cells_p(
+    p: np.ndarray, lo: np.ndarray, hi: np.ndarray, active: np.ndarray, step: int, level: float
+) -> np.ndarray:
+    """Which active cells of step ``step`` split under ``[uncertainty]`` (issue #27): those
+    whose corners' 95 % Wilson intervals ``[lo, hi]`` of ``p_converged`` do not all overlap
+    (two corners differ beyond their sampling error: some corner's lower bound is above
+    another's upper bound), or whose corners' ``p`` lie on both sides of ``level`` (the
+    ``level`` contour crosses the cell: the lowest corner below it, the highest at or above).
+
+    Shapes: ``p``, ``lo``, ``hi`` ``(N1, N2, *rest)`` on the finest grid (only the cells'
+    corners are read); ``active`` and the result as :func:`split_cells`.
+    """
+
+    def corners(a):
+        a = np.asarray(a)[::step, ::step]
+        return np.stack([a[:-1, :-1], a[1:, :-1], a[:-1, 1:], a[1:, 1:]])
+
+    apart = corners(lo).max(axis=0) > corners(hi).min(axis=0)
+    pc = corners(p)
+    crosses = (pc.min(axis=0) < level) & (pc.max(axis=0) >= level)
+    return active & (apart | crosses)
+
+
 def children(split: np.ndarray) -> np.ndarray:
     """The active cells of the next level: the four children of every split cell (shape: the
     first two axes doubled)."""

@@ -44,7 +44,7 @@ from rfpt_jax.errors import ReportError as ReportError
 from rfpt_jax.experiments.registry import ExperimentError, info
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
-from rfpt_jax.sweep import markers
+from rfpt_jax.sweep import basin, markers
 from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH
 
 CLASS_COLORS = {
@@ -344,7 +344,10 @@ def check_markers(directory: Path) -> None:
     sweep, ``samples.zarr`` of an ``[uncertainty]`` sweep, every part and refinement level of
     a composite one.  A damaged store is refused in one line naming the blocks."""
     meta = _read_meta(directory)
-    if meta.get("parts"):  # the assembly: one marker over the whole store
+    uncertain = isinstance(meta.get("config"), dict) and "uncertainty" in meta["config"]
+    if uncertain:  # the reduced (or assembled) results.zarr: one marker over every array
+        _check_summary(directory)
+    elif meta.get("parts"):  # the assembly: one marker over the whole store
         if not meta.get("variables"):
             raise ReportError(
                 f"{str(directory / 'results.zarr')!r} was assembled before rfpt marked its "
@@ -356,6 +359,20 @@ def check_markers(directory: Path) -> None:
         config = sub.get("config") if isinstance(sub.get("config"), dict) else {}
         store = d / ("samples.zarr" if "uncertainty" in config else "results.zarr")
         _check_store(store, d, sub)
+        if "uncertainty" in config and d != directory and d.parent.name != "levels":
+            _check_summary(d)  # a part's own reduction
+
+
+def _check_summary(d: Path) -> None:
+    """Refuse ``d/results.zarr`` of an ``[uncertainty]`` sweep in one line unless it matches
+    its done-marker ``d/results_done.json`` (:func:`rfpt_jax.sweep.markers.check_store`)."""
+    store = d / "results.zarr"
+    what = markers.check_store(store, d / markers.SUMMARY_MARK)
+    if what is not None:
+        raise ReportError(
+            f"{str(store)!r} does not match its done-marker ({what}); re-run `rfpt sweep` "
+            "with the same --out to reduce it again"
+        )
 
 
 def _check_store(store: Path, d: Path, meta: Mapping[str, Any], *, whole: bool = False) -> None:
@@ -543,8 +560,8 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
     among them), with the ``level`` contour of ``p`` (solid) and of its Wilson lower bound
     (dashed: ``p >= level`` with 95 % confidence)."""
     p = ds.p_converged
-    dims = list(p.dims)[:2]
-    rest = list(p.dims)[2:]
+    grid = [d for d in p.dims if d != CONTROLLER_DIM]  # the controller is always a facet
+    dims, rest = grid[:2], grid[2:] + [d for d in p.dims if d == CONTROLLER_DIM]
     facets = [dict(zip(rest, v, strict=True)) for v in product(*(p[d].values for d in rest))]
     rows, cols = _grid(len(facets))
     fig, axes = plotting.subplots(
@@ -599,9 +616,65 @@ def robust_area(ds, level: float) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(ns), np.asarray(share)
 
 
-def _robust_area_figure(ns, share, path: Path, title: str, level: float) -> None:
+def robust_areas(ds, level: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(n, {controller: share})``: :func:`robust_area` of each controller's plane (one entry
+    named by the store's ``controller`` attribute for a sweep of one)."""
+    if CONTROLLER_DIM not in ds.stability.dims:
+        ns, share = robust_area(ds, level)
+        return ns, {str(ds.attrs["controller"]): share}
+    out = {}
+    for c in ds[CONTROLLER_DIM].values:
+        ns, out[str(c)] = robust_area(ds.sel({CONTROLLER_DIM: c}), level)
+    return ns, out
+
+
+def _p_share(ds, level: float) -> dict[str, float]:
+    """``{controller: share of grid points with p_converged >= level}``."""
+    p = ds.p_converged
+    if CONTROLLER_DIM not in p.dims:
+        return {str(ds.attrs["controller"]): float((p.values >= level).mean())}
+    return {
+        str(c): float((p.sel({CONTROLLER_DIM: c}).values >= level).mean())
+        for c in p[CONTROLLER_DIM].values
+    }
+
+
+#: a grid of at most this many points (per controller) gets a table of its p_converged
+P_TABLE_POINTS = 16
+
+
+def _p_table(ds) -> str:
+    """An HTML table of ``p_converged`` with its Wilson interval at every grid point and
+    controller, for a small grid (:data:`P_TABLE_POINTS`); empty otherwise."""
+    p = ds.p_converged
+    grid = [d for d in p.dims if d != CONTROLLER_DIM]
+    names = list(p[CONTROLLER_DIM].values) if CONTROLLER_DIM in p.dims else [None]
+    points = list(product(*(p[d].values for d in grid)))
+    if len(points) > P_TABLE_POINTS:
+        return ""
+    head = "".join(f"<th>{html.escape(d)}</th>" for d in grid)
+    head += "".join(
+        f"<th>{html.escape(str(ds.attrs['controller'] if c is None else c))}</th>" for c in names
+    )
+    rows = ""
+    for pt in points:
+        sel = dict(zip(grid, pt, strict=True))
+        cells = "".join(f"<td>{_fmt(v)}</td>" for v in pt)
+        for c in names:
+            one = sel if c is None else {**sel, CONTROLLER_DIM: c}
+            v, lo, hi = (float(ds[f"p_converged{x}"].sel(one)) for x in ("", "_lo", "_hi"))
+            cells += f"<td>{v:.3f} [{lo:.3f}, {hi:.3f}]</td>"
+        rows += f"<tr>{cells}</tr>"
+    return f"<h2>p_converged [95 % Wilson interval]</h2><table><tr>{head}</tr>{rows}</table>"
+
+
+def _robust_area_figure(ns, shares, path: Path, title: str, level: float) -> None:
     fig, ax = plotting.subplots(figsize=(6.0, 4.0), layout="constrained")
-    ax.semilogx(ns, 100 * share, marker="o", base=2)
+    for i, (name, share) in enumerate(shares.items()):  # shrinking markers: overlaps show
+        ax.semilogx(ns, 100 * share, marker="osD^v"[i % 5], ms=max(3.0, 9.0 - 2.0 * i),
+                    ls=("-", "--", ":", "-.")[i % 4], base=2, label=name)  # fmt: skip
+    if len(shares) > 1:
+        ax.legend(title="controller", fontsize=8)
     ax.set_xlabel("samples N (the first N of the stored draws)")
     ax.set_ylabel(f"share of grid points with p_converged >= {level:g} (%)")
     ax.set_ylim(-2, 102)
@@ -629,19 +702,39 @@ def _uncertainty_report(ds, directory: Path) -> Path:
     )  # fmt: skip
     area = ""
     if "stability" in ds and SAMPLE_DIM in ds.stability.dims:
-        ns, share = robust_area(ds, level)
+        ns, shares = robust_areas(ds, level)
         _robust_area_figure(
-            ns, share, directory / "robust_area.png",
+            ns, shares, directory / "robust_area.png",
             f"{who}: robust area (p_converged >= {level:g}) against N", level,
         )  # fmt: skip
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in shares)
         rows_a = "".join(
-            f"<tr><td>{k}</td><td>{100 * v:.1f} %</td></tr>" for k, v in zip(ns, share, strict=True)
+            f"<tr><td>{k}</td>"
+            + "".join(f"<td>{100 * s[i]:.1f} %</td>" for s in shares.values())
+            + "</tr>"
+            for i, k in enumerate(ns)
         )
         area = (
             '<h2>Robust area against N</h2><img src="robust_area.png" alt="robust area">'
-            f"<table><tr><th>N</th><th>share</th></tr>{rows_a}</table>"
+            f"<table><tr><th>N</th>{head}</tr>{rows_a}</table>"
         )
-    share = float((ds.p_converged.values >= level).mean())
+        if basin.has_basin(ds):
+            chosen = basin.basin_figure(
+                ds, directory / "basin.png",
+                f"{who}: basin of the sampled initial states ({n} samples)", CLASS_COLORS,
+                labels,
+            )  # fmt: skip
+            area += (
+                "<h2>Basin of the sampled initial states</h2><p>Every sample at its sampled "
+                f"{' and '.join(html.escape(p) for p in basin.basin_paths(ds)[:2])}, coloured "
+                f"by its class; {len(chosen)} facet(s): "
+                + ("every grid point" if basin.whole_grid(ds) else
+                   "the grid point of the largest p_converged")
+                + ' of each controller.</p><img src="basin.png" alt="basin">'
+            )  # fmt: skip
+    area = _p_table(ds) + area
+    shares_p = _p_share(ds, level)
+    share_text = "; ".join(f"{html.escape(c)}: {100 * v:.1f} %" for c, v in shares_p.items())
     draws = [c for c in ds.coords if c != SAMPLE_DIM and ds.coords[c].dims == (SAMPLE_DIM,)]
     rows_d = "".join(
         f"<tr><td>{html.escape(c)}</td>"
@@ -651,6 +744,7 @@ def _uncertainty_report(ds, directory: Path) -> Path:
     )
     config = json.dumps(json.loads(ds.attrs["config"]), indent=2)
     w = ds.attrs["window"]
+    n_points = int(ds.p_converged.size // max(1, ds.sizes.get(CONTROLLER_DIM, 1)))
     page = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{html.escape(who)} uncertainty sweep</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto}}
@@ -659,9 +753,9 @@ pre{{background:#f4f4f4;padding:1em}}
 </style></head><body>
 <h1>{html.escape(who)}: probability of convergence</h1>
 <p>{n} sampled plants (seed {ds.attrs.get("seed")}, the same draws at every grid point) at each
-of {int(ds.p_converged.size)} grid points, horizon {ds.attrs["horizon"]:g} s, window
+of {n_points} grid points, horizon {ds.attrs["horizon"]:g} s, window
 [{w[0]:g}, {w[1]:g}] s, converged: class RMS &le; {ds.attrs["tolerance"]:g}.
-{100 * share:.1f} % of the grid points have p_converged &ge; {level:g}.</p>
+Share of the grid points with p_converged &ge; {level:g}: {share_text}.</p>
 <h2>p_converged</h2><img src="p_converged.png" alt="p_converged">
 {area}
 <h2>Sampled parameters</h2><table><tr><th>path</th><th>distribution</th><th>min</th>

@@ -39,8 +39,17 @@ from rfpt_jax.sweep.config import SweepConfig, SweepConfigError
 from rfpt_jax.sweep.engine import block_columns
 from rfpt_jax.sweep.geometry import block_id, block_shape, blocks
 from rfpt_jax.sweep.markers import MARKS as MARKS
+from rfpt_jax.sweep.markers import (
+    SUMMARY_MARK,
+    check_store,
+    is_bool_var,
+    mark_path,
+    read_block,
+    store_record,
+    var_names,
+    verify_block,
+)
 from rfpt_jax.sweep.markers import block_record as block_record
-from rfpt_jax.sweep.markers import is_bool_var, mark_path, read_block, var_names, verify_block
 from rfpt_jax.sweep.theory import store_band_shares
 from rfpt_jax.sweep.uncertainty import SAMPLE, summarize
 
@@ -425,14 +434,25 @@ def finalize(plan: SweepPlan, timings: Mapping[str, Any]) -> None:
         shares = store_band_shares(_open_group(plan.store), plan.blocks)
         attrs["theory"] = json.dumps({plan.cfg.controller: shares})
     _set_attrs(plan, attrs)
-    if plan.cfg.uncertainty is not None:
-        write_summary(plan)
+    if plan.cfg.uncertainty is not None and plan.points is None:  # a level's: .atlas reduces
+        write_summary(plan, keep=not timings.get("points_computed", 0))
 
 
-def write_summary(plan: SweepPlan) -> None:
+def summary_mark(directory: Path) -> Path:
+    """The done-marker of ``directory/results.zarr`` reduced from ``samples.zarr``."""
+    return directory / SUMMARY_MARK
+
+
+def write_summary(plan: SweepPlan, *, keep: bool = False) -> None:
     """``DIR/results.zarr`` of a complete ``[uncertainty]`` sweep: ``samples.zarr`` reduced
     over ``sample`` (:func:`rfpt_jax.sweep.uncertainty.summarize`), with its attributes and
-    the ``[uncertainty]`` section; written through a temporary and one rename."""
+    the ``[uncertainty]`` section; written through a temporary and one rename, then marked
+    done in ``DIR/results_done.json`` (:func:`rfpt_jax.sweep.markers.store_record`: every
+    array, the draws included).  ``keep``: a summary that matches its marker is kept (a
+    resume that computed nothing); one that does not is reduced again."""
+    mark = summary_mark(plan.out)
+    if keep and check_store(plan.result, mark) is None:
+        return
     cfg = plan.cfg
     samples = xr.open_zarr(plan.store).load()
     ds = summarize(samples, cfg.uncertainty, cfg.exp.error_names)
@@ -441,5 +461,8 @@ def write_summary(plan: SweepPlan) -> None:
     ds.attrs["seed"] = cfg.uncertainty.seed
     ds.attrs["level"] = cfg.uncertainty.level
     ds.attrs["uncertainty"] = json.dumps(cfg.source["uncertainty"], default=str)
+    ds.attrs["sampled_paths"] = list(cfg.uncertainty.paths)  # the config's order
+    mark.unlink(missing_ok=True)  # never a marker beside a store it did not record
     _remove(plan.result)  # a resumed sweep's earlier summary (os.replace keeps no directory)
     write_store(ds, plan.result)
+    write_json(mark, store_record(_open_group(plan.result)))
