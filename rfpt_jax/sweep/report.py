@@ -698,7 +698,7 @@ def _uncertainty_report(ds, directory: Path) -> Path:
     who = f"{ds.attrs['experiment']} {ds.attrs['controller']}"
     _probability_maps(
         ds, directory / "p_converged.png",
-        f"{who}: probability of convergence over {n} sampled plants", level, labels,
+        f"{who}: probability of convergence over {n} draws", level, labels,
     )  # fmt: skip
     area = ""
     if "stability" in ds and SAMPLE_DIM in ds.stability.dims:
@@ -752,8 +752,9 @@ img{{max-width:100%}} td,th{{padding:2px 10px;text-align:left}}
 pre{{background:#f4f4f4;padding:1em}}
 </style></head><body>
 <h1>{html.escape(who)}: probability of convergence</h1>
-<p>{n} sampled plants (seed {ds.attrs.get("seed")}, the same draws at every grid point) at each
-of {n_points} grid points, horizon {ds.attrs["horizon"]:g} s, window
+<p>{n} draws of the sampled parameters (seed {ds.attrs.get("seed")}, the same draws at every
+grid point and for every controller) at each of {n_points} grid points, horizon
+{ds.attrs["horizon"]:g} s, window
 [{w[0]:g}, {w[1]:g}] s, converged: class RMS &le; {ds.attrs["tolerance"]:g}.
 Share of the grid points with p_converged &ge; {level:g}: {share_text}.</p>
 <h2>p_converged</h2><img src="p_converged.png" alt="p_converged">
