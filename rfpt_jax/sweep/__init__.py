@@ -13,6 +13,8 @@
 * the stability atlas (issue #16): :mod:`.atlas` (several controllers and refinement levels as
   parts of one sweep), :mod:`.refine` (which points each level computes), :mod:`.mismatch`
   (model error as an axis), :mod:`.theory` (the contraction band of ch. 4.2);
+* parameter uncertainty (issue #27): :mod:`.uncertainty` (the draws and the reduction),
+  :mod:`.basin` (the basin picture of sampled initial states, no JAX);
 * :mod:`.dims`: the names of the store's special dimensions.
 
 The stability classes every point gets are :mod:`rfpt_jax.stability` (runs use them too).
@@ -54,6 +56,7 @@ __getattr__, __dir__, __all__ = lazy.attach(
     },
     submodules=(
         "atlas",
+        "basin",
         "config",
         "dims",
         "engine",
