@@ -54,6 +54,13 @@ class Var:
     def size(self) -> int:
         return int(self.values.size)
 
+    @property
+    def sizes(self) -> dict[str, int]:
+        return dict(zip(self.dims, self.values.shape, strict=True))
+
+    def __float__(self) -> float:
+        return float(self.values)
+
     def __getitem__(self, name: str) -> Var:
         """The coordinate ``name`` (``var["rfpt.A"].values``, as a ``DataArray`` gives it)."""
         return self._coords[name]
