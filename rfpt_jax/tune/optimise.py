@@ -257,7 +257,7 @@ def gradient_cost(
     With the ``result`` of :func:`optimise`: its own compiled step (value, gradient and
     optimiser update of every start; the update is a few vector operations) against a forward
     run of the same starts, so the tune compiles its gradient once (issue 26); times are per
-    start (``starts_timed``)."""
+    start (``starts_timed``), temporary memory that of the whole programs (every start)."""
     if result is None or result.step_program is None:
         theta, n = problem.theta0, 1
         fwd = jax.jit(problem.forward_objective).lower(theta).compile()
