@@ -312,13 +312,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     devices = _devices(args.devices)
     sweep.check_chunk(args.chunk, len(devices))
     check_target(args.out, "sweep", force=args.force, protect=(args.config,))
-    n_cycles = int(round(cfg.horizon / cfg.dt_cycle))
+    n_cycles = sorted({cfg.for_part(c, s).n_cycles for c, s in cfg.parts()})
+    cycles = f"{n_cycles[0]}" if len(n_cycles) == 1 else f"{n_cycles[0]} to {n_cycles[-1]}"
     who = ", ".join(cfg.controllers or (cfg.controller,))
     refined = "" if cfg.refine is None else f", refined {cfg.refine.levels} levels"
     print(
         f"{cfg.experiment} {who}: {cfg.size * len(cfg.controllers or (1,))} points "
         f"({' x '.join(f'{a.name}[{len(a.values)}]' for a in cfg.axes)}{refined}), "
-        f"{n_cycles} cycles each",
+        f"{cycles} cycles each",
         flush=True,
     )
     client = cluster = None

@@ -198,11 +198,27 @@ def run_section(
     w0, w1 = (number(v, "window", error) for v in window)
     if not 0 <= w0 < w1 <= horizon:
         raise error(f"window: need 0 <= start < end <= horizon, got [{w0}, {w1}]")
+    check_settings(exp, horizon, (w0, w1), dt, substeps, error)
+    return RunSection(exp, ref, controller, horizon, (w0, w1), dt, substeps)
+
+
+def check_settings(
+    exp: Experiment,
+    horizon: float,
+    window: tuple[float, float],
+    dt_cycle: float,
+    substeps: int,
+    error: type[ConfigError] = ConfigError,
+    where: str = "",
+) -> None:
+    """Refuse, in one line, settings ``rfpt run --set sim.*`` would refuse (a horizon that is
+    not a whole number of cycles, too many cycles, :meth:`Settings.validate`) or whose
+    ``window`` holds no cycle of the loop; ``where`` prefixes the message (a sweep axis)."""
+    w0, w1 = window
     try:
         dataclasses.replace(
-            s, dt_cycle=dt, horizon=horizon, window_start=w0, substeps=substeps
+            exp.settings, dt_cycle=dt_cycle, horizon=horizon, window_start=w0, substeps=substeps
         ).validate()
-    except ValueError as e:
-        raise error(str(e)) from None
-    _check_window_samples(w0, w1, dt, int(round(horizon / dt)), error)
-    return RunSection(exp, ref, controller, horizon, (w0, w1), dt, substeps)
+        _check_window_samples(w0, w1, dt_cycle, int(round(horizon / dt_cycle)), error)
+    except (ValueError, ConfigError) as e:
+        raise error(f"{where}{e}") from None

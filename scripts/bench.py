@@ -41,6 +41,7 @@ so ``max_abs_diff_rms_e1_all_points`` is large there and means nothing.
     python scripts/bench.py --sizes 256,1024,4096,16384 [--repeats 3] --out DIR
     python scripts/bench.py --platform gpu [--sizes ...] --out DIR
     python scripts/bench.py --widths 1989,2048 [--repeats 3] [--horizon 2] --out DIR
+    python scripts/bench.py --uncertainty 32x32 [--repeats 3] [--horizon 5] --out DIR
 
 ``--sizes`` measures the project's sweep (``run_sweep`` into a zarr store, its default
 4096-point blocks) against the fused loops at each batch size, interleaved and repeated
@@ -55,6 +56,15 @@ one block of each width (interleaved, the fastest of ``--repeats`` after a warm-
 horizon 2 s), padded as the sweep pads (``padded_size``: ``LANES`` points per device) and by
 the old rule (rounded to the device count only), each relative to the last width
 (``DIR/bench.json``, ``widths``): the odd-width cliff of ``docs/engine.md``.
+
+``--uncertainty GxS`` measures the cost of ``[uncertainty]`` (issue #27): a plain sweep of
+``M = G x S`` points (``A x K``) against a sweep of ``G`` grid points (``A x K``) under
+``S`` sampled slaves (``alpha2``, ``beta2``, ``delta2`` within +-30 %), the same ``M`` closed
+loops, both through :func:`rfpt_jax.sweep.run_sweep` into their stores (interleaved, the
+fastest ``run_s`` of ``--repeats`` kept, compilation excluded), in trajectory-cycles per
+second per point (per grid point x sample); ``ratio`` = uncertainty / plain
+(``DIR/bench.json``, ``uncertainty``).  The reduction into ``results.zarr`` (quantiles,
+intervals) runs once after the blocks and is reported apart (``reduce_s``).
 
 ``--points N`` sweeps an ``N``-point grid (a scale test: short horizon, chunked, bounded
 memory); the numpy program then runs on a sample of the grid.  ``DIR/bench.json`` gets the
@@ -632,6 +642,77 @@ def widths_table(
     return rows
 
 
+def uncertainty_source(
+    n_a: int, n_k: int, horizon: float, window: tuple[float, float], samples: int = 0
+) -> str:
+    """The bench's ``A x K`` sweep config, under ``samples`` sampled slaves when positive."""
+    text = sweep_source(*grid_axes(n_a, n_k), horizon, window)
+    if samples:
+        text += f"\n[uncertainty]\nsamples = {samples}\nseed = 1\n" + "".join(
+            f'"plant.{p}" = {{ relative = 0.3 }}\n' for p in ("alpha2", "beta2", "delta2")
+        )
+    return text
+
+
+def uncertainty_table(
+    grid: int, samples: int, out: Path, *, horizon: float, repeats: int, chunk: int, devices
+) -> dict[str, Any]:
+    """Per-point throughput of ``grid`` x ``samples`` sampled loops against a plain sweep of
+    as many points (see the module's docstring); both sweeps run ``repeats`` times,
+    interleaved, into fresh directories, and the fastest ``run_s`` of each is kept."""
+    import xarray as xr
+
+    from rfpt_jax.sweep import load_config, run_sweep
+
+    m = grid * samples
+    window = (horizon / 2, horizon)
+    k_plain = max(d for d in range(1, 33) if m % d == 0)  # exact shapes: m and grid points
+    k_grid = max(d for d in range(1, 9) if grid % d == 0)
+    shapes = {"plain": (m // k_plain, k_plain, 0), "uncertainty": (grid // k_grid, k_grid, samples)}
+    cfgs = {}
+    for name, (n_a, nk, s) in shapes.items():
+        path = out / f"{name}.toml"
+        path.write_text(uncertainty_source(n_a, nk, horizon, window, s))
+        cfgs[name] = load_config(path)
+    n_cycles = int(round(horizon / cfgs["plain"].dt_cycle))
+    best = dict.fromkeys(cfgs, np.inf)
+    reduce_s = np.inf
+    for r in range(repeats + 1):  # the first round compiles (or loads the cache): not kept
+        for name, cfg in cfgs.items():
+            d = out / f"{name}-sweep"
+            if d.exists():
+                shutil.rmtree(d)
+            t0 = time.perf_counter()
+            plan = run_sweep(cfg, d, chunk=chunk, devices=devices)
+            wall = time.perf_counter() - t0
+            t = json.loads(xr.open_zarr(plan.store).attrs["timings"])
+            if r:
+                best[name] = min(best[name], t["run_s"])
+                if name == "uncertainty":
+                    reduce_s = min(reduce_s, wall - t["run_s"] - t["compile_s"])
+    points = {name: cfg.size for name, cfg in cfgs.items()}
+    rates = {name: points[name] * n_cycles / best[name] for name in cfgs}
+    row = {
+        "points": points,
+        "grid_points": grid,
+        "samples": samples,
+        "n_cycles": n_cycles,
+        "plain_run_s": best["plain"],
+        "uncertainty_run_s": best["uncertainty"],
+        "plain_cycles_per_s": rates["plain"],
+        "uncertainty_cycles_per_s": rates["uncertainty"],
+        "ratio": rates["uncertainty"] / rates["plain"],
+        "reduce_and_setup_s": reduce_s,
+    }
+    print(
+        f"plain {points['plain']} points: {rates['plain']:10.3g} cycles/s;  [uncertainty] "
+        f"{grid} grid points x {samples} samples: {rates['uncertainty']:10.3g} cycles/s;  "
+        f"ratio {row['ratio']:.3f}  (setup and reduction outside run_s: {reduce_s:.2f} s)",
+        flush=True,
+    )
+    return row
+
+
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KB on Linux
 
@@ -783,6 +864,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument(
         "--widths", help="comma-separated batch widths: the per-point rate by width only"
     )
+    ap.add_argument(
+        "--uncertainty",
+        metavar="GxS",
+        help="G grid points x S samples against a plain sweep of G*S points (e.g. 32x32)",
+    )
     ap.add_argument("--platform", choices=("cpu", "gpu"), default="cpu")
     args = ap.parse_args(argv)
 
@@ -800,6 +886,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   "n_devices": len(devices), "cpu": cpu_model(), "cpu_count": os.cpu_count(),
                   "horizon_s": horizon, "repeats": args.repeats, "load_before": load,
                   "widths": rows}  # fmt: skip
+        (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+        return result
+    if args.uncertainty is not None:
+        gs = _positive_ints(ap, "--uncertainty", args.uncertainty.replace("x", ","), args.repeats)
+        if len(gs) != 2:
+            ap.error(f"--uncertainty: expected GxS (e.g. 32x32), got {args.uncertainty!r}")
+        grid, samples = gs
+        horizon = args.horizon if args.horizon is not None else 5.0
+        load = _start_table(args.out, horizon, devices)
+        row = uncertainty_table(grid, samples, args.out, horizon=horizon, repeats=args.repeats,
+                                chunk=args.chunk or 4096, devices=devices)  # fmt: skip
+        result = {"mode": "uncertainty", "platform": devices[0].platform,
+                  "device": device_name(), "n_devices": len(devices), "cpu": cpu_model(),
+                  "cpu_count": os.cpu_count(), "horizon_s": horizon, "repeats": args.repeats,
+                  "load_before": load, "load_after": os.getloadavg(),
+                  "uncertainty": row}  # fmt: skip
         (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
         return result
     if args.platform != "cpu" or args.sizes is not None:

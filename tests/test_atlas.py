@@ -418,12 +418,14 @@ def test_report_names_the_experiments_primary_error(tmp_path):
 
 def test_refined_multi_controller_sweep_on_a_dask_cluster(tmp_path):
     """Every part's blocks as Dask tasks (the worker rebuilds the part from the config, the
-    controller and the level's points): the same classes and computed points as in-process."""
+    controller, the ``sim.dt_cycle`` value, 2 ms and not the default 1 ms, and the level's
+    points): the same classes and computed points as in-process."""
     distributed = pytest.importorskip("distributed")
     src = {"experiment": "ch6-duffing", "controllers": ["C3", "C6"], "horizon": 1.0,
            "window": [0.5, 1.0],
            "grid": {"rfpt.A": {"logspace": [-4, 0, 3]}, "rfpt.K": {"logspace": [1, 4, 2],
-                    "negate": True}}, "refine": {"levels": 1}}  # fmt: skip
+                    "negate": True}, "sim.dt_cycle": {"values": [2e-3]}},
+           "refine": {"levels": 1}}  # fmt: skip
     local = xr.open_zarr(sweep.run_sweep(sweep.parse_config(src), tmp_path / "L", chunk=8).store)
     with (
         distributed.LocalCluster(
@@ -433,7 +435,8 @@ def test_refined_multi_controller_sweep_on_a_dask_cluster(tmp_path):
     ):
         plan = sweep.run_sweep_dask(sweep.parse_config(src), tmp_path / "D", client, chunk=8)
     out = xr.open_zarr(plan.store).load()
-    assert out.stability.dims == ("rfpt.A", "rfpt.K", "controller")
+    assert out.stability.dims == ("rfpt.A", "rfpt.K", "sim.dt_cycle", "controller")
+    assert out["sim.dt_cycle"].values.tolist() == [2e-3]
     np.testing.assert_array_equal(out.stability.values, local.stability.values)
     np.testing.assert_array_equal(out.computed.values, local.computed.values)
     np.testing.assert_allclose(out.rms_e1.values, local.rms_e1.values, rtol=1e-6)

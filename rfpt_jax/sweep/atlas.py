@@ -35,7 +35,14 @@ from rfpt_jax.config import DEFAULTS
 from rfpt_jax.outputs import write_json
 from rfpt_jax.resources import available_memory, human_bytes
 from rfpt_jax.sweep import geometry, markers, refine, run, scaleout, store
-from rfpt_jax.sweep.config import CONTROLLER_DIM, SweepConfig, SweepConfigError, load_config
+from rfpt_jax.sweep.config import (
+    CONTROLLER_DIM,
+    SweepConfig,
+    SweepConfigError,
+    load_config,
+    setting_value,
+)
+from rfpt_jax.sweep.dims import SETTING_AXES
 from rfpt_jax.sweep.theory import band_shares
 
 PARTS = "parts"
@@ -188,23 +195,49 @@ def run_parts(
     for derived in (out / "results.zarr", out / store.MARKS):  # from the parts; rebuilt below
         store._remove(derived)
     names = cfg.controllers or (cfg.controller,)
-    parts, timings = [], []
-    for name in names:
-        sub = cfg.for_controller(name) if cfg.controllers else cfg
-        ds, t = _run_controller(sub, out / PARTS / name, chunk, runner, log)
+    parts, timings = [], {}
+    for controller, settings in cfg.parts():
+        name = part_name(controller, settings)
+        ds, t = _run_controller(cfg.for_part(controller, settings), out / PARTS / name, chunk,
+                                runner, log)  # fmt: skip
         parts.append(ds)
-        timings.append(t)
-    if cfg.controllers:
-        ds = xr.concat(parts, dim=CONTROLLER_DIM, coords="minimal", compat="override")
-        ds = ds.assign_coords({CONTROLLER_DIM: list(names)})
-        ds = ds.transpose(*[a.name for a in cfg.axes], CONTROLLER_DIM)  # controller last
-    else:
-        ds = parts[0]
+        timings[name] = t
+    ds = _assemble(cfg, parts, names)
     ds.attrs = _attrs(cfg, ds, names, timings)
     store.write_store(ds, out / "results.zarr")
     _mark_assembly(cfg, out)
     classes, counts = np.unique(ds.stability.values, return_counts=True)
     return AtlasPlan(cfg, out, {str(c): int(n) for c, n in zip(classes, counts, strict=True)})
+
+
+def part_name(controller: str, settings: tuple[tuple[str, float | int], ...]) -> str:
+    """The directory name of a part under ``DIR/parts/``: the controller, then each setting
+    (``C6,sim.dt_cycle=0.002``)."""
+    return controller + "".join(f",{path}={value!r}" for path, value in settings)
+
+
+def _assemble(cfg: SweepConfig, parts: list[xr.Dataset], names: Sequence[str]) -> xr.Dataset:
+    """The parts (in the order of :meth:`SweepConfig.parts`) as one dataset: each setting
+    axis a dimension where the config's ``[grid]`` has it (its coordinate in the setting's
+    units), the ``controller`` dimension last where several are swept."""
+    setting_axes = cfg.setting_axes
+    if not setting_axes and not cfg.controllers:
+        return parts[0]
+    dims = [CONTROLLER_DIM] if cfg.controllers else []
+    dims += [a.name for a in setting_axes]
+    shape = [len(names)] if cfg.controllers else []
+    shape += [len(a.values) for a in setting_axes]
+    nested: Any = parts
+    for n in reversed(shape[1:]):  # the flat C-order list as nested lists of that shape
+        nested = [nested[i : i + n] for i in range(0, len(nested), n)]
+    ds = xr.combine_nested(nested, concat_dim=dims, coords="minimal", compat="override")
+    coords: dict[str, Any] = {CONTROLLER_DIM: list(names)} if cfg.controllers else {}
+    for a in setting_axes:
+        values = [setting_value(a.path, v) for v in a.values]
+        coords[a.name] = (a.name, values, {"path": a.path, "units": SETTING_AXES[a.path][1]})
+    ds = ds.assign_coords(coords)
+    order = [a.name for a in cfg.axes] + ([CONTROLLER_DIM] if cfg.controllers else [])
+    return ds.transpose(*order)  # the config's axis order, controller last
 
 
 def assembled_vars(cfg: SweepConfig) -> list[str]:
@@ -225,9 +258,9 @@ def _mark_assembly(cfg: SweepConfig, out: Path) -> None:
     write_json(markers.mark_path(out / store.MARKS, whole), record)
 
 
-def _attrs(cfg: SweepConfig, ds, names, timings) -> dict[str, Any]:
+def _attrs(cfg: SweepConfig, ds, names, timings: dict[str, Any]) -> dict[str, Any]:
     total: dict[str, Any] = {"points_computed": 0, "run_s": 0.0, "compile_s": 0.0, "parts": {}}
-    for name, t in zip(names, timings, strict=True):
+    for name, t in timings.items():
         total["parts"][name] = t
         for level in t["levels"]:
             total["points_computed"] += int(level.get("points_computed", 0))
@@ -239,6 +272,8 @@ def _attrs(cfg: SweepConfig, ds, names, timings) -> dict[str, Any]:
         "controllers": list(names),
         "timings": json.dumps(total),
     }
+    for a in cfg.setting_axes:  # a swept setting: its values, not the unused default
+        attrs[SETTING_AXES[a.path][0]] = [setting_value(a.path, v) for v in a.values]
     if "computed" in ds:
         attrs["refine_levels"] = cfg.refine.levels
         attrs["refine_threshold"] = cfg.refine.threshold

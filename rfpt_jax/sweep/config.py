@@ -29,6 +29,12 @@ The stability atlas (issue #16, ``docs/atlas.md``) adds:
 * ``[refine] levels = L`` (and ``threshold``): adaptive refinement of the first two axes
   (:mod:`rfpt_jax.sweep.refine`); the result has ``(n - 1) 2^L + 1`` points on each.
 
+The settings ``sim.dt_cycle`` (seconds) and ``sim.substeps`` may be ``[grid]`` axes (issue #27,
+``docs/sweeps.md``): each value changes the scan's shape (``horizon / dt_cycle`` cycles, the
+integrator's substeps), so each value runs as a part of its own, as controllers do
+(:meth:`SweepConfig.parts`); ``horizon`` and ``window`` stay fixed in seconds, and a value the
+horizon is not a whole number of cycles of is refused.
+
 Parameter uncertainty (issue #27, ``docs/uncertainty.md``): ``[uncertainty]`` with
 ``samples = N``, ``seed`` and one distribution per parameter path
 (:mod:`rfpt_jax.sweep.uncertainty`); the engine runs the draws as a last grid axis ``sample``.
@@ -39,6 +45,7 @@ config file (:func:`rfpt_jax.config.run_section`).
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Mapping
@@ -50,6 +57,7 @@ import numpy as np
 
 from rfpt_jax.config import (
     DEFAULTS,
+    check_settings,
     load_toml,
     number,
     only_keys,
@@ -61,6 +69,7 @@ from rfpt_jax.experiments.base import Experiment
 from rfpt_jax.sweep import identity as sweep_identity
 from rfpt_jax.sweep.dims import CONTROLLER_DIM as CONTROLLER_DIM
 from rfpt_jax.sweep.dims import MISMATCH as MISMATCH
+from rfpt_jax.sweep.dims import SETTING_AXES
 from rfpt_jax.sweep.mismatch import model_pairs
 from rfpt_jax.sweep.uncertainty import SAMPLE, Uncertainty, parse_uncertainty
 
@@ -142,11 +151,44 @@ class SweepConfig:
     #: what the result depends on (:func:`rfpt_jax.sweep.identity.identity`), computed once
     #: when the config is parsed (the experiment's source as it was loaded)
     identity: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: a part of a sweep over settings (:meth:`for_part`): ``(("sim.dt_cycle", 0.002), ...)``
+    part_settings: tuple[tuple[str, float | int], ...] = ()
 
     @property
     def composite(self) -> bool:
-        """Run as parts (one per controller and refinement level, :mod:`.atlas`)."""
-        return self.controllers is not None or self.refine is not None
+        """Run as parts (one per controller, setting value and refinement level, :mod:`.atlas`)."""
+        return self.controllers is not None or self.refine is not None or bool(self.setting_axes)
+
+    @property
+    def setting_axes(self) -> tuple[Axis, ...]:
+        """The ``sim.dt_cycle``/``sim.substeps`` axes (:data:`.dims.SETTING_AXES`)."""
+        return tuple(a for a in self.axes if a.path in SETTING_AXES)
+
+    def parts(self) -> list[tuple[str, tuple[tuple[str, float | int], ...]]]:
+        """``(controller, settings)`` of every part of the sweep in C order over
+        ``(controller, *setting axes)``: the controllers (or the one), each with every
+        combination of the setting axes' values (``()`` where there are none)."""
+        names = self.controllers or (self.controller,)
+        settings = [
+            [(a.path, setting_value(a.path, v)) for v in a.values] for a in self.setting_axes
+        ]
+        return [(c, tuple(combo)) for c in names for combo in itertools.product(*settings)]
+
+    def for_part(
+        self, controller: str, settings: tuple[tuple[str, float | int], ...] = ()
+    ) -> SweepConfig:
+        """The part of ``controller`` at the setting values ``settings`` (:meth:`parts`): the
+        grid without the setting axes, ``dt_cycle``/``substeps`` set, and an identity whose
+        settings are the part's (so its plan's digest is its own)."""
+        sub = self.for_controller(controller) if self.controllers else self
+        if not settings:
+            return sub
+        values = {SETTING_AXES[path][0]: v for path, v in settings}
+        ident = dict(self.identity)
+        if ident:
+            ident["settings"] = {**ident["settings"], **values}
+        axes = tuple(a for a in sub.axes if a.path not in SETTING_AXES)
+        return replace(sub, axes=axes, identity=ident, part_settings=tuple(settings), **values)
 
     @property
     def grid_axes(self) -> tuple[Axis, ...]:
@@ -173,6 +215,11 @@ class SweepConfig:
             for a in self.axes
         )
         return replace(self, controller=controller, controllers=None, axes=axes)
+
+    @property
+    def n_cycles(self) -> int:
+        """Cycles a point simulates: ``horizon / dt_cycle`` (a whole number, checked)."""
+        return int(round(self.horizon / self.dt_cycle))
 
     @property
     def size(self) -> int:
@@ -316,12 +363,15 @@ def parse_config(
                     f"{where}: experiment {exp.name} has no approximate-model parameter with a "
                     "true counterpart to mismatch"
                 )
+        levels = refine.levels if refine is not None and k < 2 else None
+        if axis_name in SETTING_AXES:
+            axes.append(_setting_axis(axis_name, spec, source, run, levels))
+            continue
         for c in controllers or ():  # every controller must resolve it
             _path(exp, c, axis_name, where)
         path = _path(exp, run.controller, axis_name, where, require_key=controllers is None)
         if path is not None and any(a.path == path for a in axes):
             raise SweepConfigError(f"{where}: sets {path} a second time")
-        levels = refine.levels if refine is not None and k < 2 else None
         axes.append(_axis(axis_name, path, spec, levels))
     unc = _uncertainty(source.get("uncertainty"), exp, run.controller, axes)
     if unc is not None:
@@ -329,6 +379,10 @@ def parse_config(
             raise SweepConfigError(
                 "uncertainty: not yet combined with controllers = [...] or [refine]; sweep one "
                 "controller over a plain grid"
+            )
+        if any(a.path in SETTING_AXES for a in axes):
+            raise SweepConfigError(
+                "uncertainty: not yet combined with a sim.dt_cycle or sim.substeps axis"
             )
         axes.append(Axis(SAMPLE, SAMPLE, np.arange(unc.samples, dtype=float)))
     cfg = SweepConfig(
@@ -356,13 +410,50 @@ def parse_config(
     return replace(cfg, identity=sweep_identity.identity(cfg))
 
 
+def setting_value(path: str, value: float) -> float | int:
+    """A setting axis's value as the setting takes it (``substeps`` an int)."""
+    return int(value) if SETTING_AXES[path][0] == "substeps" else float(value)
+
+
+def _setting_axis(name: str, spec: Any, source: Mapping[str, Any], run, levels) -> Axis:
+    """The axis ``sim.dt_cycle`` or ``sim.substeps`` (:data:`SETTING_AXES`): each value is
+    checked as ``rfpt run --set`` checks it, with the config's ``horizon`` and ``window``
+    (seconds); a horizon that is not a whole number of cycles (to 1e-9) is refused, not
+    rounded, so that every part simulates the same seconds."""
+    where = f"grid.{name!r}"
+    key = SETTING_AXES[name][0]
+    if key in source:
+        raise SweepConfigError(f"{where}: the config sets {key} too; give one of the two")
+    if levels is not None:
+        raise SweepConfigError(
+            f"{where}: a setting axis runs as parts and cannot be refined; put it after the "
+            "first two [grid] axes"
+        )
+    axis = _axis(name, name, spec, None)
+    if axis.negate:
+        raise SweepConfigError(f"{where}: {key} must be positive; negate does not apply")
+    if len(np.unique(axis.values)) != len(axis.values):
+        raise SweepConfigError(f"{where}: {axis.values.tolist()!r} names a value twice")
+    for v in axis.values:
+        if key == "substeps" and not (v >= 1 and float(v).is_integer()):
+            raise SweepConfigError(f"{where}: substeps must be positive integers, got {v:g}")
+        if key == "dt_cycle" and not v > 0:
+            raise SweepConfigError(f"{where}: dt_cycle must be positive seconds, got {v:g}")
+        dt = v if key == "dt_cycle" else run.dt_cycle
+        substeps = int(v) if key == "substeps" else run.substeps
+        check_settings(run.experiment, run.horizon, run.window, float(dt), substeps,
+                       SweepConfigError, f"{where} = {v:g}: ")  # fmt: skip
+    return axis
+
+
 def _path(
     exp: Experiment, controller: str, name: str, where: str, *, require_key: bool = False
 ) -> str | None:
-    """The full parameter path of axis ``name`` for ``controller``: ``mismatch`` itself, ``None``
-    for an ``rfpt.*`` axis of a controller without a transform (unless ``require_key``)."""
-    if name == MISMATCH:
-        return MISMATCH
+    """The full parameter path of axis ``name`` for ``controller``: ``mismatch`` or a setting
+    (``sim.dt_cycle``) itself, ``None`` for an ``rfpt.*`` axis of a controller without a
+    transform (unless ``require_key``)."""
+    if name == MISMATCH or name in SETTING_AXES:  # not parameters
+        return name
     parts = name.split(".")
     if parts[0] == "rfpt" and len(parts) == 2 and exp.rfpt_key(controller) is None:
         if require_key:

@@ -6,7 +6,8 @@ never mixes two computations (issue 25).
 * ``config``: the digest of the sweep config as written (grid, horizon, window, tolerance,
   controller or controllers, refinement, theory);
 * ``settings``: the resolved controller, ``horizon``, ``window``, ``dt_cycle``, ``substeps``
-  and ``tolerance`` (the experiment's defaults where the config gives none);
+  and ``tolerance`` (the experiment's defaults where the config gives none; a setting swept
+  as an axis, ``sim.dt_cycle``: the list of its values);
 * ``parameters``: the experiment's resolved parameter tree, leaf by leaf (the base every
   point's grid values replace leaves of);
 * ``experiment``: its name, the reference workers resolve it by, and what it was built from
@@ -29,6 +30,7 @@ import numpy as np
 
 from rfpt_jax.experiments.registry import ExperimentError, source_of
 from rfpt_jax.params import get_path, leaf_paths
+from rfpt_jax.sweep.dims import SETTING_AXES
 
 
 def _plain(value: Any) -> Any:
@@ -47,18 +49,22 @@ def identity(cfg: Any) -> dict[str, Any]:
         source = source_of(ref) if ref is not None else {"registered": cfg.experiment}
     except ExperimentError:  # resolved a moment ago; a file removed since cannot be vouched for
         source = {"unavailable": str(ref)}
+    settings = {
+        "controller": cfg.controller,
+        "controllers": list(cfg.controllers) if cfg.controllers else None,
+        "horizon": cfg.horizon,
+        "window": list(cfg.window),
+        "dt_cycle": cfg.dt_cycle,
+        "substeps": cfg.substeps,
+        "tolerance": cfg.tolerance,
+        "class_errors": list(getattr(cfg, "class_errors", ())),
+    }
+    for a in cfg.axes:  # a setting swept as an axis: its values (a part's: its own value)
+        if a.path in SETTING_AXES:
+            settings[SETTING_AXES[a.path][0]] = a.values.tolist()
     return {
         "config": hashlib.sha256(text.encode()).hexdigest()[:16],
-        "settings": {
-            "controller": cfg.controller,
-            "controllers": list(cfg.controllers) if cfg.controllers else None,
-            "horizon": cfg.horizon,
-            "window": list(cfg.window),
-            "dt_cycle": cfg.dt_cycle,
-            "substeps": cfg.substeps,
-            "tolerance": cfg.tolerance,
-            "class_errors": list(getattr(cfg, "class_errors", ())),
-        },
+        "settings": settings,
         "parameters": {p: _plain(get_path(exp.params, p)) for p in leaf_paths(exp.params)},
         "experiment": {"name": cfg.experiment, "reference": ref, "source": source},
     }

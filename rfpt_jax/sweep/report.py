@@ -45,7 +45,7 @@ from rfpt_jax.experiments.registry import ExperimentError, info
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
 from rfpt_jax.sweep import markers
-from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH
+from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH, SETTING_AXES
 
 CLASS_COLORS = {
     "converged": "#1a9850",
@@ -81,8 +81,16 @@ def _ticks(da, dim, labels) -> list[str]:
     return [_label(labels, dim, v) for v in da[dim].values]
 
 
+def _dim_name(ds, dim: str) -> str:
+    """An axis's label: its name, and its coordinate's units where it has some
+    (``sim.dt_cycle (s)``)."""
+    units = ds[dim].attrs.get("units", "") if dim in ds.coords else ""
+    return f"{dim} ({units})" if units and units != "1" else dim
+
+
 def _axes_labels(ax, xs, ys, dims: Sequence[str], sel: Mapping[str, Any], labels) -> None:
-    """A heatmap panel's ticks (at most about 9 per axis), axis names and facet title."""
+    """A heatmap panel's ticks (at most about 9 per axis), axis names (``dims``: as
+    :func:`_dim_name` gives them) and facet title."""
     step = max(1, len(xs) // 9)
     ax.set_xticks(range(0, len(xs), step), xs[::step], rotation=45, ha="right", fontsize=8)
     ystep = max(1, len(ys) // 9)
@@ -195,7 +203,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
             yy, xx = np.nonzero(np.asarray(comp, dtype=bool))
             ax.plot(xx, yy, ls="", marker=".", ms=1.2, color="black", alpha=0.45)
             drew_mesh = True
-        _axes_labels(ax, xs, ys, dims, sel, labels)
+        _axes_labels(ax, xs, ys, [_dim_name(ds, d) for d in dims], sel, labels)
     for ax in list(axes.flat)[len(facets) :]:
         ax.set_visible(False)
     boundary = [Line2D([], [], color="black", ls="--", label=contour_label)]
@@ -230,12 +238,13 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
     plotting.close(fig)
 
 
-def stable_area(ds) -> dict[str, np.ndarray]:
-    """``{controller: share of converged points of the first two axes' plane}`` against the
-    ``mismatch`` coordinate (other axes are averaged over).  Shapes: each ``(n_mismatch,)``."""
+def stable_area(ds, dim: str = MISMATCH) -> dict[str, np.ndarray]:
+    """``{controller: share of converged points of the other axes}`` against the coordinate
+    ``dim`` (``mismatch``, or a swept setting such as ``sim.dt_cycle``): the share of the
+    first two axes' plane where they are the others.  Shapes: each ``(n_dim,)``."""
     conv = ds.stability == "converged"
     dims = list(ds.stability.dims)
-    plane = [d for d in dims if d not in (MISMATCH, CONTROLLER_DIM)]
+    plane = [d for d in dims if d not in (dim, CONTROLLER_DIM)]
     share = conv.mean(dim=plane)
     if CONTROLLER_DIM in share.dims:
         return {
@@ -245,15 +254,22 @@ def stable_area(ds) -> dict[str, np.ndarray]:
     return {str(ds.attrs["controller"]): np.asarray(share.values, dtype=float)}
 
 
-def _stable_area_figure(ds, path: Path, title: str) -> dict[str, np.ndarray]:
-    areas = stable_area(ds)
-    m = ds[MISMATCH].values
+def _stable_area_figure(ds, path: Path, title: str, dim: str = MISMATCH) -> dict[str, np.ndarray]:
+    """The converged share against ``dim`` (:func:`stable_area`), one curve per controller;
+    a setting axis (``sim.dt_cycle``) on a log scale when its values span a decade."""
+    areas = stable_area(ds, dim)
+    m = ds[dim].values
     fig, ax = plotting.subplots(figsize=(6.0, 4.0), layout="constrained")
     for c, a in areas.items():
         ax.plot(m, 100 * a, marker="o", ms=3.5, label=c)
-    ax.axvline(1.0, color="grey", lw=0.8, ls=":", label="experiment's model (mismatch = 1)")
-    ax.set_xlabel("mismatch (0: true model, 1: the experiment's model)")
-    dims = [d for d in ds.stability.dims if d not in (MISMATCH, CONTROLLER_DIM)][:2]
+    if dim == MISMATCH:
+        ax.axvline(1.0, color="grey", lw=0.8, ls=":", label="experiment's model (mismatch = 1)")
+        ax.set_xlabel("mismatch (0: true model, 1: the experiment's model)")
+    else:
+        ax.set_xlabel(_dim_name(ds, dim))
+        if m.min() > 0 and m.max() >= 10 * m.min():
+            ax.set_xscale("log")
+    dims = [d for d in ds.stability.dims if d not in (dim, CONTROLLER_DIM)][:2]
     ax.set_ylabel(f"converged share of {' x '.join(dims)} (%)")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
@@ -384,6 +400,13 @@ def _check_store(store: Path, d: Path, meta: Mapping[str, Any], *, whole: bool =
         )
 
 
+def _settings_text(value: Any) -> str:
+    """A setting's attribute on the page: one number, or a swept setting's values."""
+    if isinstance(value, list | tuple):
+        return "swept: " + ", ".join(f"{float(v):g}" for v in value)
+    return f"{float(value):g}"
+
+
 def write_report(directory: str | Path) -> Path:
     """Write the heatmaps and ``index.html`` of the sweep in ``directory``; returns the page."""
     directory = Path(directory)
@@ -488,6 +511,23 @@ def write_report(directory: str | Path) -> Path:
             f"{100 * ds.attrs['computed_fraction']:.1f} % of the points computed; the dots on "
             "the class map are the computed points.</p>"
         )
+    for dim in (d for d in ds.stability.dims if d in SETTING_AXES and ds.sizes[d] > 1):
+        key = SETTING_AXES[dim][0]
+        areas = _stable_area_figure(ds, directory / f"stable_area_{key}.png",
+                                    f"{who}: stable area against {dim}", dim)  # fmt: skip
+        rows_s = "".join(
+            f"<tr><td>{_fmt(v)}</td>"
+            + "".join(f"<td>{100 * a[i]:.1f} %</td>" for a in areas.values())
+            + "</tr>"
+            for i, v in enumerate(ds[dim].values)
+        )
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in areas)
+        atlas += (
+            f"<h2>Stable area against {html.escape(dim)}</h2><p>Each value of {dim} ran as a "
+            "part of its own (its own scan length), over the same horizon and window in "
+            f'seconds.</p><img src="stable_area_{key}.png" alt="stable area against {dim}">'
+            f"<table><tr><th>{html.escape(_dim_name(ds, dim))}</th>{head}</tr>{rows_s}</table>"
+        )
     classes, counts = np.unique(ds.stability.values, return_counts=True)
     rows = "".join(
         f"<tr><td>{html.escape(str(c))}</td><td>{n}</td></tr>"
@@ -503,7 +543,8 @@ pre{{background:#f4f4f4;padding:1em}}
 </style></head><body>
 <h1>{html.escape(who)}: sweep of {", ".join(html.escape(d) for d in ds.stability.dims)}</h1>
 <p>{int(np.prod(ds.stability.shape))} closed loops, horizon {ds.attrs["horizon"]:g} s,
-dt_cycle {ds.attrs["dt_cycle"]:g} s, metric window [{w[0]:g}, {w[1]:g}] s, converged means
+dt_cycle {_settings_text(ds.attrs["dt_cycle"])} s, metric window [{w[0]:g}, {
+        w[1]:g}] s, converged means
 {html.escape(what)} &le; {ds.attrs["tolerance"]:g} (the class is decided on
 {html.escape(", ".join(class_errors))} of the errors {html.escape(", ".join(errors))}).
 The dashed line is the measured contraction boundary, {html.escape(contour_label)}: inside it
@@ -565,7 +606,7 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
                     ax.contour(field, levels=[level], colors="white", linewidths=2.4)
                     ax.contour(field, levels=[level], colors="black", linewidths=1.1,
                                linestyles=style)  # fmt: skip
-        _axes_labels(ax, xs, ys, dims, sel, labels)
+        _axes_labels(ax, xs, ys, [_dim_name(ds, d) for d in dims], sel, labels)
     for ax in list(axes.flat)[len(facets) :]:
         ax.set_visible(False)
     fig.colorbar(image, ax=axes, shrink=0.8, label="p_converged")

@@ -39,16 +39,20 @@ def _dask_task(
     controller: str | None = None,
     points: np.ndarray | None = None,
     digest: str | None = None,
+    settings: tuple[tuple[str, float | int], ...] = (),
 ) -> int:
     """One block on a Dask worker: compile once per worker process, compute, write region.
 
     The worker resolves the experiment by ``reference`` (a registered name, a module or an
-    absolute file reference), never by a name only the client process knows.  ``controller``
-    and ``points``: the part of a composite sweep (:mod:`.atlas`) the block belongs to.
+    absolute file reference), never by a name only the client process knows.  ``controller``,
+    ``points`` and ``settings``: the part of a composite sweep (:mod:`.atlas`,
+    :meth:`SweepConfig.for_part`) the block belongs to.
     ``digest``: the sweep's identity as the client computed it (:meth:`SweepConfig.digest`);
     a worker that resolves another one (an edited file, another installed version) refuses
     the block with one line naming what differs, instead of writing a stranger's numbers."""
     cfg = parse_config(source, reference=reference)
+    if controller is not None:  # the part's identity: compared with the client's below
+        cfg = cfg.for_part(controller, tuple(tuple(s) for s in settings))
     if digest is not None and cfg.digest() != digest:
         meta = Path(out) / "sweep.json"
         try:
@@ -60,8 +64,6 @@ def _dask_task(
             f"a Dask worker resolves a different sweep than the client{what} for "
             f"{reference!r}; give every worker the same experiment and rfpt_jax"
         )
-    if controller is not None:
-        cfg = cfg.for_controller(controller)
     shape = cfg.shape if points is None else (len(points),)
     plan = SweepPlan(cfg, Path(out), tuple(block), blocks(shape, block), points=points)
     if plan.done(sl):
@@ -111,7 +113,8 @@ def _run_dask(cfg, plan, client, progress) -> SweepPlan:
 
     todo = list(plan.pending())
     t0 = time.perf_counter()
-    part = cfg.controller if cfg.composite or "controllers" in cfg.source else None
+    composite = cfg.composite or "controllers" in cfg.source or cfg.part_settings
+    part = cfg.controller if composite else None
     futures = [
         client.submit(
             _dask_task,
@@ -123,6 +126,7 @@ def _run_dask(cfg, plan, client, progress) -> SweepPlan:
             part,
             plan.points,
             cfg.digest(),
+            cfg.part_settings,
             pure=False,
         )  # fmt: skip
         for sl in todo
