@@ -62,9 +62,13 @@ the old rule (rounded to the device count only), each relative to the last width
 ``S`` sampled slaves (``alpha2``, ``beta2``, ``delta2`` within +-30 %), the same ``M`` closed
 loops, both through :func:`rfpt_jax.sweep.run_sweep` into their stores (interleaved, the
 fastest ``run_s`` of ``--repeats`` kept, compilation excluded), in trajectory-cycles per
-second per point (per grid point x sample); ``ratio`` = uncertainty / plain
-(``DIR/bench.json``, ``uncertainty``).  The reduction into ``results.zarr`` (quantiles,
-intervals) runs once after the blocks and is reported apart (``reduce_s``).
+second per point (per grid point x sample); ``ratio`` = uncertainty / plain of the fastest
+runs, ``ratio_median_of_rounds`` the median of each round's ratio (its two sweeps ran back to
+back, under the same load) (``DIR/bench.json``, ``uncertainty``).  The same two grids as one
+block each through the compiled batch function alone give ``engine_wall_ratio`` and
+``engine_cpu_ratio`` (process CPU time: the steadiest on a machine shared with other work).
+Setup and the reduction into ``results.zarr`` (quantiles, intervals) run outside ``run_s``
+and are reported apart (``reduce_and_setup_s``).
 
 ``--points N`` sweeps an ``N``-point grid (a scale test: short horizon, chunked, bounded
 memory); the numpy program then runs on a sample of the grid.  ``DIR/bench.json`` gets the
@@ -675,7 +679,7 @@ def uncertainty_table(
         path.write_text(uncertainty_source(n_a, nk, horizon, window, s))
         cfgs[name] = load_config(path)
     n_cycles = int(round(horizon / cfgs["plain"].dt_cycle))
-    best = dict.fromkeys(cfgs, np.inf)
+    runs: dict[str, list[float]] = {name: [] for name in cfgs}
     reduce_s = np.inf
     for r in range(repeats + 1):  # the first round compiles (or loads the cache): not kept
         for name, cfg in cfgs.items():
@@ -687,11 +691,15 @@ def uncertainty_table(
             wall = time.perf_counter() - t0
             t = json.loads(xr.open_zarr(plan.store).attrs["timings"])
             if r:
-                best[name] = min(best[name], t["run_s"])
+                runs[name].append(t["run_s"])
                 if name == "uncertainty":
                     reduce_s = min(reduce_s, wall - t["run_s"] - t["compile_s"])
+    engine = engine_times(cfgs, devices, repeats)
     points = {name: cfg.size for name, cfg in cfgs.items()}
+    best = {name: min(v) for name, v in runs.items()}
     rates = {name: points[name] * n_cycles / best[name] for name in cfgs}
+    # each round's two sweeps ran back to back under the same load: their ratio, per round
+    rounds = [p / u for p, u in zip(runs["plain"], runs["uncertainty"], strict=True)]
     row = {
         "points": points,
         "grid_points": grid,
@@ -702,15 +710,53 @@ def uncertainty_table(
         "plain_cycles_per_s": rates["plain"],
         "uncertainty_cycles_per_s": rates["uncertainty"],
         "ratio": rates["uncertainty"] / rates["plain"],
+        "ratio_per_round": rounds,
+        "ratio_median_of_rounds": float(np.median(rounds)),
         "reduce_and_setup_s": reduce_s,
+        "engine_wall_ratio": min(engine["plain"]["wall"]) / min(engine["uncertainty"]["wall"]),
+        "engine_cpu_ratio": min(engine["plain"]["cpu"]) / min(engine["uncertainty"]["cpu"]),
+        "engine": engine,
     }
     print(
         f"plain {points['plain']} points: {rates['plain']:10.3g} cycles/s;  [uncertainty] "
         f"{grid} grid points x {samples} samples: {rates['uncertainty']:10.3g} cycles/s;  "
-        f"ratio {row['ratio']:.3f}  (setup and reduction outside run_s: {reduce_s:.2f} s)",
+        f"ratio {row['ratio']:.3f} (fastest of each), {row['ratio_median_of_rounds']:.3f} "
+        f"(median of the rounds' ratios, {min(rounds):.3f} to {max(rounds):.3f});  setup and "
+        f"reduction outside run_s: {reduce_s:.2f} s",
+        flush=True,
+    )
+    print(
+        f"the compiled batch alone, one block of {m}: ratio {row['engine_wall_ratio']:.3f} in "
+        f"wall time, {row['engine_cpu_ratio']:.3f} in process CPU time (fastest of each)",
         flush=True,
     )
     return row
+
+
+def engine_times(cfgs: dict[str, Any], devices, repeats: int) -> dict[str, dict[str, list]]:
+    """Wall and process-CPU seconds of each config's compiled batch function
+    (``sweep.batch_function``) on its whole grid as one block, interleaved, ``repeats`` calls
+    each after a warm-up.  CPU time counts only the time this process was scheduled, so on a
+    machine shared with other work it is the steadier measure of what a point costs."""
+    from rfpt_jax.sweep import batch_function, block_columns
+    from rfpt_jax.sweep.geometry import padded_size
+
+    compiled = {}
+    for name, cfg in cfgs.items():
+        n = cfg.size
+        size = padded_size((n,), len(devices))
+        cols = [jnp.asarray(c) for c in block_columns(cfg, (slice(0, n),), size, np.arange(n))]
+        fn = batch_function(cfg, devices).lower(cols).compile()
+        jax.block_until_ready(fn(cols))
+        compiled[name] = (fn, cols)
+    times: dict[str, dict[str, list]] = {name: {"wall": [], "cpu": []} for name in cfgs}
+    for _ in range(repeats):
+        for name, (fn, cols) in compiled.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            jax.block_until_ready(fn(cols))
+            times[name]["cpu"].append(time.process_time() - c0)
+            times[name]["wall"].append(time.perf_counter() - t0)
+    return times
 
 
 def peak_rss_mb() -> float:
