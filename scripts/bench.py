@@ -57,18 +57,21 @@ horizon 2 s), padded as the sweep pads (``padded_size``: ``LANES`` points per de
 the old rule (rounded to the device count only), each relative to the last width
 (``DIR/bench.json``, ``widths``): the odd-width cliff of ``docs/engine.md``.
 
-``--uncertainty GxS`` measures the cost of ``[uncertainty]`` (issue #27): a plain sweep of
-``M = G x S`` points (``A x K``) against a sweep of ``G`` grid points (``A x K``) under
-``S`` sampled slaves (``alpha2``, ``beta2``, ``delta2`` within +-30 %), the same ``M`` closed
-loops, both through :func:`rfpt_jax.sweep.run_sweep` into their stores (interleaved, the
-fastest ``run_s`` of ``--repeats`` kept, compilation excluded), in trajectory-cycles per
-second per point (per grid point x sample); ``ratio`` = uncertainty / plain of the fastest
-runs, ``ratio_median_of_rounds`` the median of each round's ratio (its two sweeps ran back to
-back, under the same load) (``DIR/bench.json``, ``uncertainty``).  The same two grids as one
-block each through the compiled batch function alone give ``engine_wall_ratio`` and
-``engine_cpu_ratio`` (process CPU time: the steadiest on a machine shared with other work).
-Setup and the reduction into ``results.zarr`` (quantiles, intervals) run outside ``run_s``
-and are reported apart (``reduce_and_setup_s``).
+``--uncertainty GxS`` measures the cost of ``[uncertainty]`` (issue #27): a sweep of ``G``
+grid points (``A x K``) under ``S`` sampled slaves (``alpha2``, ``beta2``, ``delta2`` within
++-30 %) against two plain sweeps of as many (``M = G x S``) closed loops: ``plain``, ``A x K``
+alone (the slave's parameters are constants of the compiled loop), and ``plain_plant``, the
+same ``G`` points of ``A x K`` times a grid of the three parameters over the same ranges (the
+same batched plant, without the sampling).  All run through :func:`rfpt_jax.sweep.run_sweep`
+into their stores, interleaved, the fastest ``run_s`` of ``--repeats`` kept (compilation
+excluded), in trajectory-cycles per second per point (per grid point x sample):
+``ratio_<baseline>`` is uncertainty / baseline of the fastest runs,
+``ratio_<baseline>_median_of_rounds`` the median of each round's ratio (its sweeps ran back
+to back, under the same load).  The same grids as one block each through the compiled batch
+function alone give ``engine_wall_ratio_<baseline>`` and ``engine_cpu_ratio_<baseline>``
+(process CPU time: the steadiest on a machine shared with other work).  Setup and the
+reduction into ``results.zarr`` (quantiles, intervals) run outside ``run_s`` and are reported
+apart (``reduce_and_setup_s``).  ``DIR/bench.json``: ``uncertainty``.
 
 ``--points N`` sweeps an ``N``-point grid (a scale test: short horizon, chunked, bounded
 memory); the numpy program then runs on a sample of the grid.  ``DIR/bench.json`` gets the
@@ -646,23 +649,55 @@ def widths_table(
     return rows
 
 
+SAMPLED = ("alpha2", "beta2", "delta2")
+
+
+def _three_factors(n: int) -> tuple[int, int, int]:
+    """``n`` as a product of three factors, as even as they come (``32 -> (4, 4, 2)``)."""
+    best = (n, 1, 1)
+    for a in range(1, n + 1):
+        for b in range(1, n // a + 1):
+            if n % (a * b) == 0:
+                c = n // (a * b)
+                if max(a, b, c) < max(best):
+                    best = (a, b, c)
+    return best
+
+
 def uncertainty_source(
-    n_a: int, n_k: int, horizon: float, window: tuple[float, float], samples: int = 0
+    n_a: int,
+    n_k: int,
+    horizon: float,
+    window: tuple[float, float],
+    samples: int = 0,
+    plant_grid: tuple[int, int, int] | None = None,
 ) -> str:
-    """The bench's ``A x K`` sweep config, under ``samples`` sampled slaves when positive."""
+    """The bench's ``A x K`` sweep config; under ``samples`` sampled slaves (``alpha2``,
+    ``beta2``, ``delta2`` within +-30 %) when positive; with ``plant_grid``, those three as
+    plain linspace axes over the same ranges instead."""
     text = sweep_source(*grid_axes(n_a, n_k), horizon, window)
+    if plant_grid is not None:
+        plant = get("ch6-duffing").params["plant"]
+        for path, n in zip(SAMPLED, plant_grid, strict=True):
+            lo, hi = sorted((0.7 * float(plant[path]), 1.3 * float(plant[path])))
+            text += f'"plant.{path}" = {{ linspace = [{lo!r}, {hi!r}, {n}] }}\n'
     if samples:
         text += f"\n[uncertainty]\nsamples = {samples}\nseed = 1\n" + "".join(
-            f'"plant.{p}" = {{ relative = 0.3 }}\n' for p in ("alpha2", "beta2", "delta2")
+            f'"plant.{p}" = {{ relative = 0.3 }}\n' for p in SAMPLED
         )
     return text
+
+
+#: the baselines of ``--uncertainty``: a plain A x K sweep, and a plain sweep that varies the
+#: sampled parameters over a grid (the same batched plant, without the sampling)
+BASELINES = ("plain", "plain_plant")
 
 
 def uncertainty_table(
     grid: int, samples: int, out: Path, *, horizon: float, repeats: int, chunk: int, devices
 ) -> dict[str, Any]:
-    """Per-point throughput of ``grid`` x ``samples`` sampled loops against a plain sweep of
-    as many points (see the module's docstring); both sweeps run ``repeats`` times,
+    """Per-point throughput of ``grid`` x ``samples`` sampled loops against plain sweeps of
+    as many points (see the module's docstring); the sweeps run ``repeats`` times,
     interleaved, into fresh directories, and the fastest ``run_s`` of each is kept."""
     import xarray as xr
 
@@ -672,11 +707,15 @@ def uncertainty_table(
     window = (horizon / 2, horizon)
     k_plain = max(d for d in range(1, 33) if m % d == 0)  # exact shapes: m and grid points
     k_grid = max(d for d in range(1, 9) if grid % d == 0)
-    shapes = {"plain": (m // k_plain, k_plain, 0), "uncertainty": (grid // k_grid, k_grid, samples)}
+    shapes = {
+        "plain": (m // k_plain, k_plain, 0, None),
+        "plain_plant": (grid // k_grid, k_grid, 0, _three_factors(samples)),
+        "uncertainty": (grid // k_grid, k_grid, samples, None),
+    }
     cfgs = {}
-    for name, (n_a, nk, s) in shapes.items():
+    for name, (n_a, nk, s, plant_grid) in shapes.items():
         path = out / f"{name}.toml"
-        path.write_text(uncertainty_source(n_a, nk, horizon, window, s))
+        path.write_text(uncertainty_source(n_a, nk, horizon, window, s, plant_grid))
         cfgs[name] = load_config(path)
     n_cycles = int(round(horizon / cfgs["plain"].dt_cycle))
     runs: dict[str, list[float]] = {name: [] for name in cfgs}
@@ -698,38 +737,39 @@ def uncertainty_table(
     points = {name: cfg.size for name, cfg in cfgs.items()}
     best = {name: min(v) for name, v in runs.items()}
     rates = {name: points[name] * n_cycles / best[name] for name in cfgs}
-    # each round's two sweeps ran back to back under the same load: their ratio, per round
-    rounds = [p / u for p, u in zip(runs["plain"], runs["uncertainty"], strict=True)]
-    row = {
+    row: dict[str, Any] = {
         "points": points,
         "grid_points": grid,
         "samples": samples,
+        "plant_grid": list(_three_factors(samples)),
         "n_cycles": n_cycles,
-        "plain_run_s": best["plain"],
-        "uncertainty_run_s": best["uncertainty"],
-        "plain_cycles_per_s": rates["plain"],
-        "uncertainty_cycles_per_s": rates["uncertainty"],
-        "ratio": rates["uncertainty"] / rates["plain"],
-        "ratio_per_round": rounds,
-        "ratio_median_of_rounds": float(np.median(rounds)),
+        "run_s": runs,
+        "cycles_per_s": rates,
         "reduce_and_setup_s": reduce_s,
-        "engine_wall_ratio": min(engine["plain"]["wall"]) / min(engine["uncertainty"]["wall"]),
-        "engine_cpu_ratio": min(engine["plain"]["cpu"]) / min(engine["uncertainty"]["cpu"]),
         "engine": engine,
     }
+    for b in BASELINES:
+        # each round's sweeps ran back to back under the same load: their ratio, per round
+        rounds = [p / u for p, u in zip(runs[b], runs["uncertainty"], strict=True)]
+        row[f"ratio_{b}"] = rates["uncertainty"] / rates[b]
+        row[f"ratio_{b}_median_of_rounds"] = float(np.median(rounds))
+        row[f"engine_wall_ratio_{b}"] = min(engine[b]["wall"]) / min(engine["uncertainty"]["wall"])
+        row[f"engine_cpu_ratio_{b}"] = min(engine[b]["cpu"]) / min(engine["uncertainty"]["cpu"])
     print(
-        f"plain {points['plain']} points: {rates['plain']:10.3g} cycles/s;  [uncertainty] "
-        f"{grid} grid points x {samples} samples: {rates['uncertainty']:10.3g} cycles/s;  "
-        f"ratio {row['ratio']:.3f} (fastest of each), {row['ratio_median_of_rounds']:.3f} "
-        f"(median of the rounds' ratios, {min(rounds):.3f} to {max(rounds):.3f});  setup and "
-        f"reduction outside run_s: {reduce_s:.2f} s",
+        f"{m} points, {n_cycles} cycles: plain A x K {rates['plain']:.3g}, plain A x K x "
+        f"{'x'.join(SAMPLED)} {rates['plain_plant']:.3g}, [uncertainty] {grid} grid points x "
+        f"{samples} samples {rates['uncertainty']:.3g} cycles/s",
         flush=True,
     )
-    print(
-        f"the compiled batch alone, one block of {m}: ratio {row['engine_wall_ratio']:.3f} in "
-        f"wall time, {row['engine_cpu_ratio']:.3f} in process CPU time (fastest of each)",
-        flush=True,
-    )
+    for b in BASELINES:
+        print(
+            f"  [uncertainty] / {b}: sweep {row[f'ratio_{b}']:.3f} (fastest of each), "
+            f"{row[f'ratio_{b}_median_of_rounds']:.3f} (median of rounds); compiled batch "
+            f"alone {row[f'engine_wall_ratio_{b}']:.3f} wall, "
+            f"{row[f'engine_cpu_ratio_{b}']:.3f} process CPU time",
+            flush=True,
+        )
+    print(f"  setup and reduction outside run_s: {reduce_s:.2f} s", flush=True)
     return row
 
 
