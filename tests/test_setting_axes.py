@@ -173,3 +173,10 @@ def test_setting_axis_conflicts_are_one_line_exit_2(tmp_path, capsys, head, tail
     assert cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
+
+
+def test_a_setting_axis_alone_is_one_line_exit_2(tmp_path, capsys):
+    cfg = _write(tmp_path, HEAD + '[grid]\n"sim.dt_cycle" = { values = [1e-3, 5e-3] }\n')
+    assert cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "needs a parameter axis beside it" in err, err

@@ -373,6 +373,12 @@ def parse_config(
         if path is not None and any(a.path == path for a in axes):
             raise SweepConfigError(f"{where}: sets {path} a second time")
         axes.append(_axis(axis_name, path, spec, levels))
+    if all(a.path in SETTING_AXES for a in axes):  # every part would be a grid of no axis
+        raise SweepConfigError(
+            f"grid: {', '.join(a.name for a in axes)} needs a parameter axis beside it (each "
+            "value runs as a part over the other axes); add one, e.g. a one-value "
+            '"rfpt.A" = { values = [0.01] }'
+        )
     unc = _uncertainty(source.get("uncertainty"), exp, run.controller, axes)
     if unc is not None:
         if controllers is not None or refine is not None:
