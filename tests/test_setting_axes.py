@@ -165,7 +165,6 @@ GRID = (
     [
         ("dt_cycle = 2e-3\n", "", "the config sets dt_cycle too"),
         ("", "[refine]\nlevels = 1\n", "cannot be refined"),
-        ("", '[uncertainty]\nsamples = 4\n"plant.alpha2" = { relative = 0.3 }\n', "sim.dt_cycle"),
     ],
 )
 def test_setting_axis_conflicts_are_one_line_exit_2(tmp_path, capsys, head, tail, needle):
@@ -180,3 +179,32 @@ def test_a_setting_axis_alone_is_one_line_exit_2(tmp_path, capsys):
     assert cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "needs a parameter axis beside it" in err, err
+
+
+UNC = """
+[uncertainty]
+samples = 4
+seed = 3
+keep_samples = true
+"plant.alpha2" = { relative = 0.3 }
+"""
+
+
+def test_dt_cycle_axis_under_uncertainty_equals_a_sweep_at_that_cycle(tmp_path):
+    """``[uncertainty]`` beside a dt_cycle axis: each cycle's part is reduced on its own, and
+    its slice of the result equals the ``[uncertainty]`` sweep run at that cycle, bit for bit
+    (the same draws at every part)."""
+    head = HEAD.replace("horizon = 5.0\nwindow = [2.0, 5.0]", "horizon = 1.0\nwindow = [0.5, 1.0]")
+    axes = '[grid]\n"rfpt.A" = { values = [3e-3, 1e-2] }\n'
+    both = sweep.load_config(_write(tmp_path, head + axes + '"sim.dt_cycle" = { values = '
+                                    "[1e-3, 2e-3] }\n" + UNC, "both.toml"))  # fmt: skip
+    one = sweep.load_config(_write(tmp_path, head + "dt_cycle = 2e-3\n" + axes + UNC, "one.toml"))
+    a = xr.open_zarr(sweep.run_sweep(both, tmp_path / "both", chunk=64).store).load()
+    b = xr.open_zarr(sweep.run_sweep(one, tmp_path / "one", chunk=64).result).load()
+    assert a.p_converged.dims == ("rfpt.A", "sim.dt_cycle")
+    assert a.stability.dims == ("rfpt.A", "sim.dt_cycle", "sample")
+    at = a.sel({"sim.dt_cycle": 2e-3})
+    for v in ("p_converged", "p_converged_lo", "p_bounded", "rms_e1_q50", "rms_e1", "stability"):
+        np.testing.assert_array_equal(at[v].values, b[v].values)
+    np.testing.assert_array_equal(a["plant.alpha2"].values, b["plant.alpha2"].values)
+    write_report(tmp_path / "both")  # verifies every part and the reduced assembly

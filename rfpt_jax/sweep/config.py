@@ -384,10 +384,6 @@ def parse_config(
         )
     unc = _uncertainty(source.get("uncertainty"), exp, run.controller, axes, controllers)
     if unc is not None:
-        if any(a.path in SETTING_AXES for a in axes):
-            raise SweepConfigError(
-                "uncertainty: not yet combined with a sim.dt_cycle or sim.substeps axis"
-            )
         axes.append(Axis(SAMPLE, SAMPLE, np.arange(unc.samples, dtype=float)))
     cfg = SweepConfig(
         experiment=exp.name,
