@@ -111,7 +111,11 @@ def test_fhn_short_horizon_ratios(fhn):
     # "to its one third" (1/4..4/9): 0.43 and 0.40 on this horizon; "almost one single line"
     # (<= 1/10) misses at 0.29; "better" (< 1) holds; #2, #3 are checks
     assert [holds[i] for i in (0, 1, 4, 5)] == [True, True, False, True]
-    assert [c["kind"] for c in fhn["claims"]] == ["thesis"] * 2 + ["check"] * 2 + ["thesis"] * 2
+    assert [c["kind"] for c in fhn["claims"]] == ["thesis"] * 2 + ["check"] * 2 + ["thesis"] * 3
+    # "the error achieved by C1 is reduced when RFPT is used" (#6): the larger of the two
+    # cases' C2/C1, so both must be below 1 (0.43 here; 1.36 without disturbance in full)
+    assert fhn["claims"][6]["measured"] == pytest.approx(max(r.values()), rel=1e-12)
+    assert holds[6] and fhn["claims"][6]["rule"] == "max C2/C1 < 1"
 
 
 # ------------------------------------------------------------------------------ ch5-fhn-noise
@@ -145,6 +149,13 @@ def test_fhn_noise_cases(noise):
     assert {i: holds[i] for i in (1, 2, 4, 5, 6, 7, 9)} == {
         1: False, 2: False, 4: False, 5: True, 6: True, 7: True, 9: True
     }  # fmt: skip
+    # Fig. 5.4's caption, "Controller C_2 brings the best results" (#10): C2's clean response
+    # error against the best of C1's and every other panel of the figure
+    key = "rms_response_error"
+    others = [c1[key]] + [m[c][key] for c in ("noise", "F1", "noise-F1", "noise-F2")]
+    best = summ["claims"][10]
+    assert best["measured"] == pytest.approx(m["clean"][key] / min(others), rel=1e-12)
+    assert best["rule"] == "C2 clean / best other < 1" and holds[10] == (best["measured"] < 1)
 
 
 def test_fhn_noise_bias_grows_with_sigma_squared(noise):

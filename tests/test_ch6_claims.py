@@ -88,7 +88,7 @@ def test_c2_does_not_fail(short):
 def test_summary_claims_match_metrics(short):
     summ = short[1]
     claims = summ["claims"]
-    assert len(claims) == len(EXP.claims) == 12
+    assert len(claims) == len(EXP.claims) == 14
     for c, pair in zip(claims, CLAIM_RATIOS, strict=False):
         assert c["measured"] == pytest.approx(_ratio(summ["controllers"], pair), rel=1e-12)
     # the thesis's words: C3/C6 >= 100 ("more than two orders"), 3/4 <= C5/C6 <= 4/3
@@ -96,6 +96,12 @@ def test_summary_claims_match_metrics(short):
     # C4/C5 ~ 1.2), C2/C3 > 1 ("cannot be achieved"), C1/C3 < 1 ("more accurate")
     assert [c["holds"] for c in claims[:5]] == [True, True, False, False, True]
     assert all(c["kind"] == "thesis" for c in claims)
+    # the captions of Figs. 6.3 and 6.8 (#12, #13): the text's claims #4 (C1/C3 on x1-y1) and
+    # #9 (C5/C6 on the response error) measured again, each its own sentence and quote
+    assert claims[12]["measured"] == pytest.approx(_ratio(summ["controllers"], "C1/C3"), rel=1e-12)
+    assert claims[13]["measured"] == claims[9]["measured"]
+    assert claims[12]["quote"] != claims[4]["quote"] and claims[13]["quote"] != claims[9]["quote"]
+    assert (claims[12]["rule"], claims[13]["rule"]) == ("C1/C3 < 1", "0.75 ≤ C5/C6 ≤ 1.333")
 
 
 @pytest.mark.slow

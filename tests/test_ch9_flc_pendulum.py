@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -148,10 +149,42 @@ def test_cart_claims_read_the_band():
     assert ch9._either(m(1.0, band, "wide"), "wide") == 1.0
     exp = get("ch9-flc-pendulum")
     texts = [c.claim for c in exp.claims]
-    assert len(texts) == len(set(texts)) == 12
-    assert [c.rule for c in exp.claims[8:]] == ["cart settled (1/0) = 1"] * 2 + [
+    assert len(texts) == len(set(texts)) == 16
+    assert [c.rule for c in exp.claims[8:12]] == ["cart settled (1/0) = 1"] * 2 + [
         "cart settled (1/0) = 0"
     ] * 2
+
+
+def test_caption_and_extreme_claims_measure_the_balancing_times():
+    """Figs. 9.7/9.9 captions: C1/C2 at 15 deg (clean, noise); "the more extreme ... the bigger
+    difference" (ch. 9.1 and 9.4): C1/C2 at 72 deg over C1/C2 at 15 deg, nan when neither
+    ratio exists (neither balances) and never a hold then."""
+
+    def m(bt):
+        return {
+            c: {"cases": {k: {"balancing_time_s": v} for k, v in cases.items()}}
+            for c, cases in bt.items()
+        }
+
+    exp = get("ch9-flc-pendulum")
+    fig7, fig9, intro, summ = exp.claims[12:]
+    # 15 deg: C1 20 s, C2 10 s; noise: C1 30 s, C2 10 s; 72 deg: C1 never, C2 50 s
+    x = m({"C1": {"nominal": 20.0, "noise": 30.0, "wide": None},
+           "C2": {"nominal": 10.0, "noise": 10.0, "wide": 50.0}})  # fmt: skip
+    assert (fig7.measure(x), fig9.measure(x)) == (2.0, 3.0)
+    assert fig7.holds(2.0) and not fig9.holds(3.0)  # "twice": 1.5 ... 2.667
+    assert intro.measure(x) == summ.measure(x) == math.inf and intro.holds(math.inf)
+    # 72 deg: C1 100 s, C2 80 s: a smaller gain (1.25) than at 15 deg (2): no bigger difference
+    y = m({"C1": {"nominal": 20.0, "wide": 100.0}, "C2": {"nominal": 10.0, "wide": 80.0}})
+    assert intro.measure(y) == pytest.approx(0.625) and not intro.holds(intro.measure(y))
+    z = m({"C1": {"nominal": None, "wide": None}, "C2": {"nominal": None, "wide": None}})
+    assert math.isnan(intro.measure(z)) and not intro.holds(intro.measure(z))
+    # C2 never balances at 15 deg (ratio 0) and C1 balances at 72 deg (ratio 0 too): 0/0
+    w = m({"C1": {"nominal": 20.0, "wide": 5.0}, "C2": {"nominal": None, "wide": None}})
+    assert math.isnan(intro.measure(w)) and not intro.holds(intro.measure(w))
+    assert intro.quote != summ.quote and intro.rule == summ.rule == (
+        "(C1/C2 at 72 deg)/(C1/C2 at 15 deg) > 1"
+    )
 
 
 def test_sensor_only_noise_keeps_the_waves_out_of_the_dynamics():

@@ -256,6 +256,53 @@ CLAIMS = (
     ),
 )
 
+_VISIBLE = (
+    "When disturbances affect the system, the increased tracking error is visible only when "
+    "RFPT is not used.",
+    "ch. 10.3, Fig. 10.3",
+)
+_OBSERVABLE = (
+    "The effect of the disturbance is observable only when RFPT is not applied.",
+    "ch. 10.3, Fig. 10.4",
+)
+
+
+def _increase(m, c: str) -> float:
+    """How much the disturbance raises ``c``'s cart error: RMS x disturbed over clean."""
+    return _rms(m, c, "disturbed", "rms_x") / _rms(m, c, "clean", "rms_x")
+
+
+def _only_without(quote: str, source: str, what: str) -> tuple[Claim, Claim]:
+    """'the disturbance's effect is visible only without RFPT' as its two statements: C1's
+    cart error rises visibly, C2's does not."""
+    return (
+        Claim(
+            f"the disturbance's effect on the cart error is {what} without RFPT ({source[9:]}): "
+            "RMS x disturbed/clean of C1",
+            lambda m: _increase(m, "C1"),
+            quote=quote,
+            source=source,
+            words="visible / observable (an effect)",
+            lhs="C1 disturbed/clean",
+        ),
+        Claim(
+            f"... and {what} only then: with RFPT the disturbance's effect on the cart error "
+            f"stays below visible ({source[9:]}): RMS x disturbed/clean of C2",
+            lambda m: _increase(m, "C2"),
+            quote=quote,
+            source=source,
+            words="only when (not elsewhere)",
+            lhs="C2 disturbed/clean",
+        ),
+    )
+
+
+#: the two sentences of Figs. 10.3 and 10.4 that the disturbance shows only without RFPT
+ONLY_WITHOUT_CLAIMS = (
+    *_only_without(*_VISIBLE, "visible"),
+    *_only_without(*_OBSERVABLE, "observable"),
+)
+
 CASES = (
     Case("clean", "no disturbance", {"plant.dist": 0.0}),
     Case("disturbed", "sinusoidal disturbances on x'' and theta''", {"plant.dist": 1.0}),
@@ -350,7 +397,7 @@ def make_experiment(vector: bool = False) -> Experiment:
         error_fn=error_fn,
         error_names=("x", "theta"),
         class_errors=("x",),  # the controlled (tracked) coordinate of ch. 10
-        claims=CLAIMS,
+        claims=CLAIMS + ONLY_WITHOUT_CLAIMS,
         labels=LABELS,
         cases=CASES,
         figures=("tracking", "response", "control"),

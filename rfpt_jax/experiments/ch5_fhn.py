@@ -219,6 +219,19 @@ CLAIMS = (
         words="better / more accurate / improves / reduces / shorter",
         lhs="C2/C1",
     ),
+    Claim(
+        "the error achieved by C1 is reduced when RFPT is used, in both cases of Fig. 5.1: "
+        "the larger of the RMS x1-y1 ratios C2/C1 without and with disturbance",
+        lambda m: max(_ratio(m, "rms_e1", "clean"), _ratio(m, "rms_e1", "disturbed")),
+        quote="It can be seen that the error achieved by controller C_1 is reduced when RFPT "
+        "is used.",
+        source="ch. 5.2, Fig. 5.1",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="max C2/C1",
+        miss="without disturbance the driven neurons nearly synchronize without control and C2 "
+        "ends above C1 over the window (as claim #0); with disturbance C2 does reduce C1's "
+        "error.",
+    ),
 )
 
 CASES = (
@@ -449,6 +462,24 @@ CLAIMS_NOISE = (
         source="ch. 5.2.1, Fig. 5.3 (caption)",
         words="better / more accurate / improves / reduces / shorter",
         lhs="worst filtered / unfiltered",
+    ),
+    Claim(
+        "C2 without noise and filter brings the best response tracking of Fig. 5.4's panels: "
+        "its RMS response error over the best of C1's and the other C2 cases'",
+        lambda m: (
+            _rms(m, "C2", "clean", "rms_response_error")
+            / min(
+                _rms(m, "C1", "clean", "rms_response_error"),
+                *(
+                    _noise_rms(m, c, "rms_response_error")
+                    for c in ("noise", "F1", "noise-F1", "noise-F2")
+                ),
+            )
+        ),
+        quote="Controller C_2 brings the best results.",
+        source="ch. 5.2.1, Fig. 5.4 (caption)",
+        words="the best / the most accurate / only with",
+        lhs="C2 clean / best other",
     ),
 )
 

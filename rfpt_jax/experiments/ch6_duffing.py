@@ -169,7 +169,7 @@ _ALL_REDUCE = (
 )
 
 # claim indices (READINGS): 0 C3/C6, 1 C5/C6, 2 C4/others, 3 C2/C3, 4 C1/C3, then the
-# claims of Figs. 6.5-6.8 (5-11)
+# claims of Figs. 6.5-6.8 (5-11), then the captions of Figs. 6.3 and 6.8 (12, 13)
 CLAIMS = (
     Claim(
         "C6 lowers the RMS of x1-y1 by more than two orders of magnitude against the "
@@ -303,6 +303,24 @@ CLAIMS = (
         words=_STATED,
         n=0.5,
         lhs="C4/best of C5, C6",
+    ),
+    Claim(
+        "C3 might succeed but does not accomplish as well as the recalculated C1 (Fig. 6.3 "
+        "caption): RMS x1-y1 C1/C3",
+        lambda m: _rms(m, "C1") / _rms(m, "C3"),
+        quote="C_3 might succeed, but does not accomplish as well as C_1 which has two PD "
+        "controllers.",
+        source="ch. 6.2, Fig. 6.3 (caption)",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C1/C3",
+    ),
+    Claim(
+        "C5 and C6 generate similar response errors (Fig. 6.8 caption): RMS response error C5/C6",
+        lambda m: _resp(m, "C5") / _resp(m, "C6"),
+        quote="As it can be seen C_5 and C_6 generate similar results.",
+        source="ch. 6.2, Fig. 6.8 (caption)",
+        words="similar / does not differ",
+        lhs="C5/C6",
     ),
 )
 

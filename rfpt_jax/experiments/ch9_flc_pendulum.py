@@ -415,6 +415,70 @@ CART_CLAIMS = (
     ),
 )
 
+
+def _extreme_gain(m) -> float:
+    """How much more C2 gains in the extreme case than in the simple one: the balancing-time
+    ratio C1/C2 at 72 deg without friction over that at 15 deg (inf where C2 never balances at
+    15 deg but C1 does at 72 deg; nan where a ratio does not exist or both are 0 or inf)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(np.divide(_ratio(m, "wide"), _ratio(m, "nominal")))
+
+
+_EXTREME_TEXT = (
+    "72 deg, frictionless against 15 deg: the more extreme the case, the bigger the difference "
+    "between C1's and C2's balancing times ({where}): balancing-time ratio C1/C2 at 72 deg "
+    "over that at 15 deg"
+)
+_EXTREME_LHS = "(C1/C2 at 72 deg)/(C1/C2 at 15 deg)"
+#: the figure captions' speed-ups and the chapter's "more extreme, bigger difference" (its
+#: introduction and its summary say it in two sentences: two claims)
+CAPTION_CLAIMS = (
+    Claim(
+        "15 deg, no noise: with C2 (G1 as printed) the stabilization is achieved twice quicker "
+        "(Fig. 9.7 caption): balancing-time ratio C1/C2",
+        lambda m: _ratio(m, "nominal"),
+        quote="With C_2 the stabilization is achieved twice quicker.",
+        source="ch. 9.3, Fig. 9.7 (caption)",
+        words=_STATED,
+        n=2.0,
+        lhs="C1/C2",
+        miss=_EXPANDS + _NO_BALANCE.format(c="C3") + ".",
+    ),
+    Claim(
+        "15 deg with the sinusoidal noise: with C2 (G1 as printed) the stabilization is "
+        "achieved in twice shorter time (Fig. 9.9 caption): balancing-time ratio C1/C2",
+        lambda m: _ratio(m, "noise"),
+        quote="Using C_2 the stabilization is achieved in twice shorter time.",
+        source="ch. 9.3, Fig. 9.9 (caption)",
+        words=_STATED,
+        n=2.0,
+        lhs="C1/C2",
+        miss=_EXPANDS + _NO_BALANCE.format(c="C3") + ".",
+    ),
+    Claim(
+        _EXTREME_TEXT.format(where="ch. 9.1"),
+        _extreme_gain,
+        quote="The more extreme situation is chosen (e.g. if the initial angle of the pendulum "
+        "is very high and no friction is assumed) the bigger difference is got between the "
+        "balancing times of an RFPT-based and a traditional Fuzzy Logic Controller.",
+        source="ch. 9.1, Figs. 9.7 and 9.11",
+        words="more (an increase)",
+        lhs=_EXTREME_LHS,
+        miss=_EXPANDS + _NO_BALANCE.format(c="C3") + " at 15 deg.",
+    ),
+    Claim(
+        _EXTREME_TEXT.format(where="ch. 9.4"),
+        _extreme_gain,
+        quote="Furthermore, the more extreme situation is chosen the bigger difference can be "
+        "got between the balancing times of an RFPT-based and a traditional fuzzy logic "
+        "controller.",
+        source="ch. 9.4, Figs. 9.7 and 9.11",
+        words="more (an increase)",
+        lhs=_EXTREME_LHS,
+        miss=_EXPANDS + _NO_BALANCE.format(c="C3") + " at 15 deg.",
+    ),
+)
+
 CASES = (
     Case("nominal", "15 deg, no noise", {"plant.dist": 0.0}),
     Case("noise", "15 deg, sinusoidal noise on xc'' and theta''", {"plant.dist": 1.0}),
@@ -546,7 +610,7 @@ def make_experiment(
         error_fn=error_fn,
         error_names=("theta", "xc"),
         class_errors=("theta",),  # the controlled angle; the cart position is not tracked
-        claims=CLAIMS + CART_CLAIMS,
+        claims=CLAIMS + CART_CLAIMS + CAPTION_CLAIMS,
         labels=LABELS,
         cases=CASES,
         figures=("tracking", "response", "control"),

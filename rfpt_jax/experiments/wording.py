@@ -179,6 +179,19 @@ WORDINGS: dict[str, Wording] = {
             _between(0.5, 2.0, "<", "<"),
         ),
         Wording(
+            "visible / observable (an effect)",
+            "x ≥ 2 (with the effect / without it)",
+            "an effect one sees in a figure, without a size: the factor 2 of 'significantly'",
+            _op("≥", 2.0),
+        ),
+        Wording(
+            "only when (not elsewhere)",
+            "x < 2 (with the effect / without it, where it is not seen)",
+            "'visible only when X': where X does not hold the effect stays below the factor 2 "
+            "that makes it visible (a claim of its own, beside the 'visible' half)",
+            _op("<", 2.0),
+        ),
+        Wording(
             "far / much better",
             "x ≤ 1/10",
             "more than 'significantly': one order of magnitude",
