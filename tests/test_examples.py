@@ -1,8 +1,16 @@
 """examples/robot_arm.py end to end, as a user runs it: a copy outside the repository,
-``rfpt run my_arm.py:EXPERIMENT``, a sweep config in another directory, the report, a tune."""
+``rfpt run my_arm.py:EXPERIMENT``, a sweep config in another directory, the report, a tune.
+
+The first run of each example is the installed ``rfpt`` console script in a fresh process (the
+user's command, exit code and all); the later commands call the same entry point,
+:func:`rfpt_jax.cli.main`, in this process from the user's directory (:func:`rfpt_here`), so
+that each does not import JAX and compile its loops again.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -14,6 +22,8 @@ import numpy as np
 import pytest
 import xarray as xr
 from scipy.integrate import solve_ivp
+
+from rfpt_jax import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "robot_arm.py"
@@ -27,6 +37,15 @@ def rfpt(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
         [*cmd, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
     )
+
+
+def rfpt_here(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``rfpt ARGS`` run from ``cwd`` in this process: :func:`rfpt_jax.cli.main` with its exit
+    code and what it printed to stdout and stderr, as :func:`rfpt` returns them."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(cwd), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(list(args))
+    return subprocess.CompletedProcess(["rfpt", *args], code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +78,7 @@ def test_rfpt_beats_pd_by_more_than_100x(arm_run):
 
 def test_a_too_large_A_is_reported_as_false_fixed_point(user):
     argv = ["run", "../arm/my_arm.py:EXPERIMENT", "--out", "ffp", "--controllers", "RFPT"]
-    proc = rfpt(*argv, "--set", "rfpt.G2.A=1e-3", cwd=user / "work")
+    proc = rfpt_here(*argv, "--set", "rfpt.G2.A=1e-3", cwd=user / "work")
     assert proc.returncode == 0, proc.stderr
     m = json.loads((user / "work" / "ffp" / "summary.json").read_text())["controllers"]["RFPT"]
     assert m["stability"] == "false_fixed_point" and not m["diverged"]
@@ -72,7 +91,9 @@ def arm_sweep(user):
     """The example's sweep config kept next to the arm (the reference is relative to it),
     run from another directory."""
     shutil.copy(ROOT / "examples" / "robot_arm-sweep.toml", user / "arm" / "sweep.toml")
-    proc = rfpt("sweep", "../arm/sweep.toml", "--out", "sweep", "--chunk", "32", cwd=user / "work")
+    proc = rfpt_here(
+        "sweep", "../arm/sweep.toml", "--out", "sweep", "--chunk", "32", cwd=user / "work"
+    )
     assert proc.returncode == 0, proc.stderr
     return xr.open_zarr(user / "work" / "sweep" / "results.zarr").load(), proc.stdout
 
@@ -93,7 +114,7 @@ def test_sweep_point_equals_the_run(arm_run, arm_sweep):
 
 
 def test_report_of_the_sweep(user, arm_sweep):
-    proc = rfpt("report", "sweep", cwd=user / "work")
+    proc = rfpt_here("report", "sweep", cwd=user / "work")
     assert proc.returncode == 0, proc.stderr
     for name in ("stability.png", "log10_rms.png", "index.html"):
         assert (user / "work" / "sweep" / name).stat().st_size > 1000
@@ -102,7 +123,7 @@ def test_report_of_the_sweep(user, arm_sweep):
 def test_dask_workers_receive_the_reference(user, arm_sweep):
     pytest.importorskip("distributed")
     argv = ["sweep", "../arm/sweep.toml", "--out", "sweep-dask", "--chunk", "9"]
-    proc = rfpt(*argv, "--dask-workers", "2", cwd=user / "work")
+    proc = rfpt_here(*argv, "--dask-workers", "2", cwd=user / "work")
     assert proc.returncode == 0, proc.stderr
     ds = xr.open_zarr(user / "work" / "sweep-dask" / "results.zarr").load()
     np.testing.assert_allclose(ds.rms_e.values, arm_sweep[0].rms_e.values, rtol=1e-12)
@@ -115,14 +136,14 @@ def test_tune_then_run_the_tuned_controller(user):
         'controller = "RFPT"', 'controller = "RFPT"\nhorizon = 2.0\nwindow = [1.0, 2.0]'
     )
     (user / "arm" / "tune.toml").write_text(short)
-    proc = rfpt("tune", "../arm/tune.toml", "--out", "tune", "--steps", "3", cwd=user / "work")
+    proc = rfpt_here("tune", "../arm/tune.toml", "--out", "tune", "--steps", "3", cwd=user / "work")
     assert proc.returncode == 0, proc.stderr
     tuned = json.loads((user / "work" / "tune" / "tuned.json").read_text())
     assert tuned["experiment"] == "robot-arm"
     assert tuned["objective_final"] <= tuned["objective_initial"]
     elsewhere = user / "elsewhere"
     elsewhere.mkdir()
-    proc = rfpt("run", "../work/tune/run.toml", "--out", "tuned", cwd=elsewhere)
+    proc = rfpt_here("run", "../work/tune/run.toml", "--out", "tuned", cwd=elsewhere)
     assert proc.returncode == 0, proc.stderr
     assert json.loads((elsewhere / "tuned" / "summary.json").read_text())["controllers"]["RFPT"]
 
@@ -236,7 +257,7 @@ def test_two_link_arm_sweep_report_and_tune(user, two_link):
     grid = sweep.split("[grid]")[0] + "horizon = 2.0\nwindow = [1.0, 2.0]\n[grid]\n"
     grid += '"rfpt.A" = { values = [1e-4, 1e-2] }\n"rfpt.K" = { values = [-1e4, -1e3] }\n'
     (user / "arm" / "two-sweep.toml").write_text(grid)
-    proc = rfpt("sweep", "../arm/two-sweep.toml", "--out", "two-sweep", cwd=user / "work")
+    proc = rfpt_here("sweep", "../arm/two-sweep.toml", "--out", "two-sweep", cwd=user / "work")
     assert proc.returncode == 0, proc.stderr
     ds = xr.open_zarr(user / "work" / "two-sweep" / "results.zarr").load()
     point = ds.sel({"rfpt.A": 1e-4, "rfpt.K": -1e4})
@@ -249,7 +270,7 @@ def test_two_link_arm_sweep_report_and_tune(user, two_link):
         "converged",
         "bounded",
     )
-    proc = rfpt("report", "two-sweep", cwd=user / "work")
+    proc = rfpt_here("report", "two-sweep", cwd=user / "work")
     assert proc.returncode == 0, proc.stderr
     assert (user / "work" / "two-sweep" / "log10_rms.png").stat().st_size > 1000
 
@@ -259,7 +280,7 @@ def test_two_link_arm_sweep_report_and_tune(user, two_link):
         'controller = "RFPT"', 'controller = "RFPT"\nhorizon = 0.5\nwindow = [0.25, 0.5]'
     )
     (user / "arm" / "two-tune.toml").write_text(short)
-    proc = rfpt("tune", "../arm/two-tune.toml", "--out", "two-tune", "--steps", "2",
+    proc = rfpt_here("tune", "../arm/two-tune.toml", "--out", "two-tune", "--steps", "2",
                 cwd=user / "work")  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     tuned = json.loads((user / "work" / "two-tune" / "tuned.json").read_text())
