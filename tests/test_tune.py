@@ -117,15 +117,18 @@ def test_checkpointing_changes_memory_not_numbers(duffing):
     ck, ck_value_and_grad = duffing  # checkpoint = 32
     plain = tune.build_problem(dataclasses.replace(ck.config, checkpoint=0))
     th = plain.theta0
-    v0, g0 = jax.jit(jax.value_and_grad(plain.objective))(th)
+    # the plain gradient compiled once, as tune.gradient_cost compiles it: its values and its
+    # temporary memory (what gradient_cost(plain)["gradient_temp_bytes"] reports)
+    plain_c = jax.jit(plain.value_and_grad).lower(th, 1.0).compile()
+    v0, g0 = plain_c(th, 1.0)
     v1, g1 = ck_value_and_grad(th)
     assert float(v1) == pytest.approx(float(v0), rel=1e-13)
     for k in g0:
         assert float(g1[k]) == pytest.approx(float(g0[k]), rel=1e-10)
-    c0 = tune.gradient_cost(plain, repeats=1)
     c1 = tune.gradient_cost(ck, repeats=1)
-    if c0["gradient_temp_bytes"] is not None:  # XLA reports it on CPU
-        assert c1["gradient_temp_bytes"] * 5 < c0["gradient_temp_bytes"]
+    memory = plain_c.memory_analysis()  # XLA reports it on CPU
+    if memory is not None and c1["gradient_temp_bytes"] is not None:
+        assert c1["gradient_temp_bytes"] * 5 < memory.temp_size_in_bytes
     assert c1["gradient_over_forward"] > 1.0
 
 
