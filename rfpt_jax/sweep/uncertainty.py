@@ -32,58 +32,20 @@ import numpy as np
 import xarray as xr
 
 from rfpt_jax.config import ConfigError, number
-from rfpt_jax.params import get_path
 from rfpt_jax.stability import CLASSES
+from rfpt_jax.uncertainty import KINDS as KINDS
+from rfpt_jax.uncertainty import MAX_SAMPLES as MAX_SAMPLES
+from rfpt_jax.uncertainty import Z95 as Z95
+from rfpt_jax.uncertainty import Distribution, draw, generator, parse_section
+from rfpt_jax.uncertainty import wilson as wilson
 
 #: the name of the sample dimension (and of its index axis in the engine's grid)
 SAMPLE = "sample"
-KINDS = ("normal", "uniform", "lognormal", "relative")
 #: the quantiles of each error's RMS stored per grid point
 QUANTILES = (0.05, 0.5, 0.95)
-#: the normal quantile of a two-sided 95 % interval, ``scipy.stats.norm.ppf(0.975)``
-Z95 = 1.959963984540054
-MAX_SAMPLES = 10**6
 #: the default ``level``: the probability of convergence a report contours
 DEFAULT_LEVEL = 0.95
 OPTIONS = ("samples", "seed", "keep_samples", "level")
-#: rounds of rejection sampling a ``truncate`` may take before it is refused
-TRUNCATE_ROUNDS = 100
-
-
-@dataclass(frozen=True)
-class Distribution:
-    """One path's distribution: ``kind`` in :data:`KINDS`, its two parameters ``a, b``
-    (``relative``: the bounds ``v (1 -+ r)`` of the experiment's value ``v``, resolved at
-    parse time, so it is a uniform), and an optional ``truncate = (lo, hi)``."""
-
-    path: str
-    kind: str
-    a: float
-    b: float
-    truncate: tuple[float, float] | None = None
-
-    def _raw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        if self.kind == "normal":
-            return rng.normal(self.a, self.b, n)
-        if self.kind == "lognormal":
-            return rng.lognormal(self.a, self.b, n)
-        return rng.uniform(self.a, self.b, n)  # uniform, relative
-
-    def draw(self, rng: np.random.Generator, n: int, error: type[ConfigError]) -> np.ndarray:
-        """``n`` draws; with ``truncate``, rejection sampling (resampling what falls out)."""
-        out = self._raw(rng, n)
-        if self.truncate is None:
-            return out
-        lo, hi = self.truncate
-        for _ in range(TRUNCATE_ROUNDS):
-            bad = (out < lo) | (out > hi)
-            if not bad.any():
-                return out
-            out[bad] = self._raw(rng, int(bad.sum()))
-        raise error(
-            f"uncertainty.{self.path!r}.truncate: [{lo}, {hi}] keeps too little of the "
-            f"{self.kind} distribution to draw {n} samples"
-        )
 
 
 @dataclass(frozen=True)
@@ -103,46 +65,6 @@ class Uncertainty:
         return tuple(d.path for d in self.distributions)
 
 
-def _pair(value: Any, where: str, error: type[ConfigError]) -> tuple[float, float]:
-    if not isinstance(value, list) or len(value) != 2:
-        raise error(f"{where}: expected two numbers [a, b], got {value!r}")
-    a, b = (number(v, where, error) for v in value)
-    return a, b
-
-
-def _distribution(path: str, spec: Any, value: float, error: type[ConfigError]) -> Distribution:
-    where = f"uncertainty.{path!r}"
-    if not isinstance(spec, Mapping):
-        raise error(f"{where}: expected a table such as {{ relative = 0.3 }}")
-    extra = sorted(set(spec) - set(KINDS) - {"truncate"})
-    if extra:
-        raise error(f"{where}.{extra[0]}: unknown key; known: {', '.join(KINDS)}, truncate")
-    kinds = [k for k in KINDS if k in spec]
-    if len(kinds) != 1:
-        raise error(f"{where}: expected exactly one of {', '.join(KINDS)}")
-    (kind,) = kinds
-    arg = spec[kind]
-    if kind == "relative":
-        r = number(arg, f"{where}.relative", error)
-        if r <= 0:
-            raise error(f"{where}.relative: must be positive, got {r}")
-        a, b = sorted((value * (1 - r), value * (1 + r)))
-        if a == b:
-            raise error(f"{where}.relative: the experiment's value is 0; give uniform bounds")
-    else:
-        a, b = _pair(arg, f"{where}.{kind}", error)
-        if kind == "uniform" and not a < b:
-            raise error(f"{where}.uniform: expected lo < hi, got [{a}, {b}]")
-        if kind in ("normal", "lognormal") and b < 0:
-            raise error(f"{where}.{kind}: the spread must be >= 0, got {b}")
-    truncate = None
-    if "truncate" in spec:
-        truncate = _pair(spec["truncate"], f"{where}.truncate", error)
-        if not truncate[0] < truncate[1]:
-            raise error(f"{where}.truncate: expected lo < hi, got {list(truncate)}")
-    return Distribution(path, kind, a, b, truncate)
-
-
 def parse_uncertainty(
     section: Any,
     params: Mapping[str, Any],
@@ -150,61 +72,26 @@ def parse_uncertainty(
     taken: Sequence[str],
     error: type[ConfigError],
 ) -> Uncertainty | None:
-    """``[uncertainty]`` of a config (``None`` when absent); every mistake raises ``error``.
+    """``[uncertainty]`` of a config (``None`` when absent); every mistake raises ``error``
+    (the distributions: :func:`rfpt_jax.uncertainty.parse_section`).
 
     ``resolve(name, where) -> path``: the config's own path resolution (short ``rfpt.*``
     names); ``taken``: the paths the grid sets, which may not be sampled as well."""
     if section is None:
         return None
-    if not isinstance(section, Mapping):
-        raise error("uncertainty: expected an [uncertainty] table with samples = N")
-    samples = section.get("samples")
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise error(f"uncertainty.samples: expected a positive integer, got {samples!r}")
-    if samples > MAX_SAMPLES:
-        raise error(f"uncertainty.samples: {samples} is more than {MAX_SAMPLES}")
-    seed = section.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise error(f"uncertainty.seed: expected an integer >= 0, got {seed!r}")
+    clash = "is a [grid] axis too; sample it or sweep it"
+    samples, seed, dists = parse_section(section, params, resolve, taken, error, OPTIONS, clash)
     keep = section.get("keep_samples", False)
     if not isinstance(keep, bool):
         raise error(f"uncertainty.keep_samples: expected true or false, got {keep!r}")
     level = number(section.get("level", DEFAULT_LEVEL), "uncertainty.level", error)
     if not 0 < level < 1:
         raise error(f"uncertainty.level: expected a probability in (0, 1), got {level}")
-    dists = []
-    for name, spec in section.items():
-        if name in OPTIONS:
-            continue
-        where = f"uncertainty.{name!r}"
-        path = resolve(name, where)
-        if path in taken:
-            raise error(f"{where}: {path} is a [grid] axis too; sample it or sweep it")
-        if path in (d.path for d in dists):
-            raise error(f"{where}: samples {path} a second time")
-        value = get_path(params, path)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise error(f"{where}: {path} is not a scalar parameter")
-        dists.append(_distribution(path, spec, float(value), error))
-    if not dists:
-        raise error('uncertainty: names no parameter to sample (e.g. "plant.m" = ...)')
-    rng = np.random.Generator(np.random.PCG64(seed))
-    draws = np.stack([d.draw(rng, samples, error) for d in dists], axis=1)
-    return Uncertainty(samples, seed, tuple(dists), draws, keep, level)
+    draws = draw(dists, samples, generator(seed), error)
+    return Uncertainty(samples, seed, dists, draws, keep, level)
 
 
 # ------------------------------------------------------------------------------ results
-
-
-def wilson(k: np.ndarray, n: int, z: float = Z95) -> tuple[np.ndarray, np.ndarray]:
-    """The Wilson score interval ``(lo, hi)`` of a binomial proportion ``k / n`` (no
-    continuity correction): ``(p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n)``."""
-    k = np.asarray(k, dtype=float)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
 
 
 def summarize(samples: Any, unc: Uncertainty, error_names: Sequence[str]) -> Any:
@@ -237,17 +124,12 @@ def summarize(samples: Any, unc: Uncertainty, error_names: Sequence[str]) -> Any
     coords = {d: samples[d] for d in grid_dims}
     coords[SAMPLE] = samples[SAMPLE]
     for j, path in enumerate(unc.paths):
-        coords[path] = (SAMPLE, unc.draws[:, j], {"distribution": _describe(unc.distributions[j])})
+        coords[path] = (SAMPLE, unc.draws[:, j], {"distribution": unc.distributions[j].describe()})
     ds = xr.Dataset(out, coords=coords)
     ds["n_samples"] = n
     if unc.keep_samples:
         ds = xr.merge([ds, samples.drop_vars(unc.paths, errors="ignore")])
     return ds
-
-
-def _describe(d: Distribution) -> str:
-    text = f"{d.kind}({d.a:.17g}, {d.b:.17g})"
-    return text if d.truncate is None else f"{text} truncated to [{d.truncate[0]}, {d.truncate[1]}]"
 
 
 def sample_sets(ds: Any, j: int) -> list[str]:
