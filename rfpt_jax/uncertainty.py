@@ -26,6 +26,8 @@ KINDS = ("normal", "uniform", "lognormal", "relative")
 #: the normal quantile of a two-sided 95 % interval, ``scipy.stats.norm.ppf(0.975)``
 Z95 = 1.959963984540054
 MAX_SAMPLES = 10**6
+#: the quantiles of each error's RMS reported over the samples that did not diverge
+QUANTILES = (0.05, 0.5, 0.95)
 #: rounds of rejection sampling a ``truncate`` may take before it is refused
 TRUNCATE_ROUNDS = 100
 

@@ -35,14 +35,13 @@ from rfpt_jax.config import ConfigError, number
 from rfpt_jax.stability import CLASSES
 from rfpt_jax.uncertainty import KINDS as KINDS
 from rfpt_jax.uncertainty import MAX_SAMPLES as MAX_SAMPLES
+from rfpt_jax.uncertainty import QUANTILES as QUANTILES
 from rfpt_jax.uncertainty import Z95 as Z95
 from rfpt_jax.uncertainty import Distribution, draw, generator, parse_section
 from rfpt_jax.uncertainty import wilson as wilson
 
 #: the name of the sample dimension (and of its index axis in the engine's grid)
 SAMPLE = "sample"
-#: the quantiles of each error's RMS stored per grid point
-QUANTILES = (0.05, 0.5, 0.95)
 #: the default ``level``: the probability of convergence a report contours
 DEFAULT_LEVEL = 0.95
 OPTIONS = ("samples", "seed", "keep_samples", "level")

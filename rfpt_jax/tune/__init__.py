@@ -112,7 +112,7 @@ from pathlib import Path
 from typing import Any
 
 from rfpt_jax.outputs import atomic_directory, check_target, write_json
-from rfpt_jax.tune import report
+from rfpt_jax.tune import holdout, report
 from rfpt_jax.tune.config import OPTIMIZERS as OPTIMIZERS
 from rfpt_jax.tune.config import Objective as Objective
 from rfpt_jax.tune.config import ParamSpec as ParamSpec
@@ -166,6 +166,13 @@ def tune(
         + (f", checkpoint {cfg.checkpoint or 'off'}" if cfg.gradient_mode == "reverse" else "")
     )
     problem = build_problem(cfg)
+    unc = cfg.uncertainty
+    if unc is not None:
+        say(
+            f"robust: the objective is the mean over {unc.samples} sampled plants "
+            f"({', '.join(unc.paths)}; seed {unc.seed}, "
+            + ("new draws every step)" if unc.resample else "the same draws every step)")
+        )
     result = optimise(problem, log=say)
     bad = [s for s, st in enumerate(result.status) if st != "finished"]
     if len(bad) == cfg.starts and all(result.stopped_at[s] == 0 for s in bad):
@@ -180,14 +187,30 @@ def tune(
             "(reported in tuned.json)"
         )
     cost = gradient_cost(problem)
+    detail = None
+    if unc is not None:
+        nominal = None
+        if unc.nominal:
+            say("nominal tune (the same config without [uncertainty]), to compare with:")
+            nproblem = build_problem(dataclasses.replace(cfg, uncertainty=None))
+            nominal = (nproblem, optimise(nproblem, log=say))
+        block, detail = holdout.compare(problem, result, nominal)
     summary = report.summarize(problem, result, cost, {"total": time.perf_counter() - t0})
+    if detail is not None:
+        summary["uncertainty"] = block
     best = start(result.best_theta, summary["best_start"])
     with atomic_directory(out, "tune", force=force, protect=protect) as tmp:
         write_json(Path(tmp) / "tuned.json", summary)
         (Path(tmp) / "run.toml").write_text(report.run_config(problem, best))
         report.write_figures(Path(tmp), problem, result, summary)
+        if detail is not None:
+            write_json(Path(tmp) / "holdout.json", detail)
+            report.write_holdout_figure(Path(tmp), problem, block, detail)
     for line in report.summary_lines(summary):
         say(line)
+    if detail is not None:
+        for line in holdout.summary_lines(block):
+            say(line)
     say(
         f"gradient ({cost['gradient_mode']} mode) {cost['gradient_s']:.3g} s = "
         f"{cost['gradient_over_forward']:.1f} x forward "

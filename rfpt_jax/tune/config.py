@@ -27,12 +27,14 @@ from rfpt_jax.config import (
 )
 from rfpt_jax.params import ParameterPathError, get_node, set_path
 from rfpt_jax.tune.gradient import MODES, resolve_mode
+from rfpt_jax.tune.sampling import TuneUncertainty, parse_tune_uncertainty
 
 #: optimisers a config may name (optax constructors taking the learning rate)
 OPTIMIZERS = ("adam", "adabelief", "sgd", "rmsprop")
 TOP_KEYS = {
     "experiment", "controller", "horizon", "window", "dt_cycle", "substeps", "checkpoint",
     "set", "params", "objective", "optimizer", "starts", "scenarios", "heuristic", "gradient",
+    "uncertainty",
 }  # fmt: skip
 
 
@@ -131,6 +133,8 @@ class TuneConfig:
     source: Mapping[str, Any] = field(default_factory=dict)
     #: ``"auto"``, ``"forward"`` or ``"reverse"`` (:mod:`rfpt_jax.tune.gradient`)
     gradient: str = "auto"
+    #: ``[uncertainty]``: the objective is averaged over sampled plants (:mod:`.sampling`)
+    uncertainty: TuneUncertainty | None = None
 
     @property
     def n_cycles(self) -> int:
@@ -355,6 +359,15 @@ def parse_config(
         if clash:
             raise TuneConfigError(f"heuristic: {clash[0]} is tuned, so setting it has no effect")
 
+    taken = [p.path for p in specs] + [p for sc in scenarios for p in sc.overrides]
+    taken += list(heuristic or {})
+
+    def leaf(name: str, where: str) -> str:
+        return short_path(exp, c, name, where, TuneConfigError, leaf=True, require_key=True)
+
+    uncertainty = parse_tune_uncertainty(
+        source.get("uncertainty"), base, leaf, taken, TuneConfigError
+    )
     gradient = source.get("gradient", "auto")
     if gradient not in MODES:
         raise TuneConfigError(
@@ -383,6 +396,7 @@ def parse_config(
         heuristic=heuristic,
         source=dict(source),
         gradient=gradient,
+        uncertainty=uncertainty,
     )
 
 

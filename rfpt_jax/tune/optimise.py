@@ -113,6 +113,13 @@ def optimise(
     sensitivities that overflow where the loop is barely stable) has no descent direction to
     follow, and a start is there to sample the basins of the optimum.  A start still
     non-finite after that is stopped at step 0 and reported.
+
+    Under ``[uncertainty]`` step ``k`` averages over its own draws (:mod:`.sampling`); the
+    probe at the starts and the final evaluation use the draws of step 0.  With fixed draws
+    each start keeps the point of its lowest objective, as without; with ``resample`` the
+    objective of different steps is of different plants, so a low one may be a lucky draw:
+    each start keeps its last point whose objective and gradient were finite, and its
+    ``best_objective`` is re-evaluated there on the draws of step 0.
     """
     cfg = problem.config
     opt = make_optimizer(cfg)
@@ -123,11 +130,15 @@ def optimise(
     state = jax.vmap(opt.init)(theta)
     # each start's objective is divided by its value at the start, so that step sizes do not
     # depend on the error's units (Adam's eps = 1e-8 would otherwise swamp a J ~ 1e-10)
-    value_and_grad = jax.vmap(problem.value_and_grad)
+    value_and_grad = jax.vmap(problem.value_and_grad, in_axes=(0, 0, None))
+    unc = cfg.uncertainty
+    stream = None if unc is None else unc.training()
+    draws0 = None if stream is None else jnp.asarray(next(stream))
+    resampling = unc is not None and unc.resample
 
-    def step(theta, state, active, scale):
+    def step(theta, state, active, scale, draws):
 
-        value, grad = value_and_grad(theta, scale)
+        value, grad = value_and_grad(theta, scale, draws)
         value = value * scale
         ok = jnp.isfinite(value) & _finite_tree(grad)
         with jax.numpy_dtype_promotion("standard"):  # optax's int32 step counters
@@ -149,11 +160,11 @@ def optimise(
     # one program for everything: the first evaluation (scale 1) gives J at the starts, the
     # last one J at the final points (its update is discarded)
     with traced("tuning objective"):  # the user's plant and functions are traced here
-        step_c = jax.jit(step).lower(theta, state, active, unit).compile()
+        step_c = jax.jit(step).lower(theta, state, active, unit, draws0).compile()
     compile_s = time.perf_counter() - t0
 
     def probe(theta):
-        value, ok, _, _ = step_c(theta, state, active, unit)
+        value, ok, _, _ = step_c(theta, state, active, unit, draws0)
         return np.asarray(value), np.asarray(ok)
 
     j0, ok0 = probe(theta)
@@ -181,13 +192,20 @@ def optimise(
     stopped: list[int | None] = [None] * n
     t_steps = 0.0
     for k in range(cfg.steps):
+        draws = draws0 if stream is None or k == 0 else jnp.asarray(next(stream))
         t1 = time.perf_counter()
-        value, ok, new_theta, state = jax.block_until_ready(step_c(theta, state, active, scale))
+        value, ok, new_theta, state = jax.block_until_ready(
+            step_c(theta, state, active, scale, draws)
+        )
         t_steps += time.perf_counter() - t1
         value, ok = np.asarray(value), np.asarray(ok)
         history[k] = np.where(np.asarray(active), value, np.nan)
-        # a finite objective counts even where its gradient is not (the start stops there)
-        improved = np.asarray(active) & np.isfinite(value) & (value < best_obj)
+        # a finite objective counts even where its gradient is not (the start stops there);
+        # resampling: the last point with a finite objective and gradient (the iterate)
+        if resampling:
+            improved = np.asarray(active) & ok
+        else:
+            improved = np.asarray(active) & np.isfinite(value) & (value < best_obj)
         best_obj = np.where(improved, value, best_obj)
         best_theta = _where_rows(improved, theta, best_theta)
         for s in range(n):
@@ -200,11 +218,17 @@ def optimise(
             log(f"step {k:4d}: objective " + " ".join(f"{v:.4e}" for v in history[k]))
         if not bool(np.any(np.asarray(active))):
             break
-    final = np.asarray(step_c(theta, state, active, scale)[0])
+    final = np.asarray(step_c(theta, state, active, scale, draws0)[0])
     history[cfg.steps] = np.where(np.asarray(active), final, np.nan)
-    fin = np.asarray(active) & np.isfinite(final) & (final < best_obj)
-    best_obj = np.where(fin, final, best_obj)
-    best_theta = _where_rows(fin, theta, best_theta)
+    if resampling:  # the final iterate where finite, each start's J on the draws of step 0
+        fin = np.asarray(active) & np.isfinite(final)
+        best_theta = _where_rows(fin, theta, best_theta)
+        best_obj = probe(jax.tree.map(jnp.asarray, best_theta))[0]
+        best_obj = np.where(np.isfinite(best_obj), best_obj, np.inf)
+    else:
+        fin = np.asarray(active) & np.isfinite(final) & (final < best_obj)
+        best_obj = np.where(fin, final, best_obj)
+        best_theta = _where_rows(fin, theta, best_theta)
     status = ["finished" if s == "running" else s for s in status]
     steps_run = max(1, int(np.sum(np.any(np.isfinite(history[:-1]), axis=1))))
     return TuneResult(

@@ -1,6 +1,7 @@
 """The objective of a tuning job as a function of the tuned parameters (in the optimiser's
-coordinates), ``vmap`` ped over the scenarios, and its gradient in the config's mode
-(:mod:`rfpt_jax.tune.gradient`): :func:`build_problem`."""
+coordinates), ``vmap`` ped over the scenarios (and, under ``[uncertainty]``, over the sampled
+plants of a step), and its gradient in the config's mode (:mod:`rfpt_jax.tune.gradient`):
+:func:`build_problem`."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from rfpt_jax.experiments.base import case_params, run_loop
 from rfpt_jax.params import as_arrays, get_path, leaf_paths, replace_leaf, set_path
-from rfpt_jax.tune.config import Scenario, TuneConfig
+from rfpt_jax.tune.config import Scenario, TuneConfig, TuneConfigError
 from rfpt_jax.tune.gradient import value_and_grad
 
 
@@ -39,10 +40,23 @@ class Problem:
     #: ``"forward"`` or ``"reverse"``: how :meth:`value_and_grad` differentiates ``objective``
     gradient: str = "reverse"
     plain_objective: Callable[[Any], jax.Array] | None = None
+    #: ``(theta, draws) -> J`` averaged over the sampled plants ``draws`` (``(N, paths)``, the
+    #: paths of ``config.uncertainty``); ``None`` without ``[uncertainty]``
+    sampled_objective: Callable[[Any, Any], jax.Array] | None = None
+    #: the training draws of step 0, which ``objective`` (one argument) averages over
+    draws0: np.ndarray | None = None
 
-    def value_and_grad(self, theta: Any, scale: Any = 1.0) -> tuple[jax.Array, Any]:
-        """``(J / scale, d(J / scale)/d theta)`` of ``objective`` in ``gradient`` mode."""
-        return value_and_grad(lambda th, sc: self.objective(th) / sc, self.gradient)(theta, scale)
+    def value_and_grad(
+        self, theta: Any, scale: Any = 1.0, draws: Any = None
+    ) -> tuple[jax.Array, Any]:
+        """``(J / scale, d(J / scale)/d theta)`` of ``objective`` in ``gradient`` mode; under
+        ``[uncertainty]`` ``J`` is the mean over the sampled plants ``draws`` (``(N, paths)``,
+        default :attr:`draws0`), which are not differentiated."""
+        if self.sampled_objective is None or draws is None:
+            f = lambda th, sc: self.objective(th) / sc  # noqa: E731
+            return value_and_grad(f, self.gradient)(theta, scale)
+        g = lambda th, sc, d: self.sampled_objective(th, d) / sc  # noqa: E731
+        return value_and_grad(g, self.gradient)(theta, scale, draws)
 
     def forward_objective(self, theta: Any) -> jax.Array:
         """``J(theta)`` through the plain loop (no checkpointing, no custom VJP): the forward
@@ -120,6 +134,14 @@ def build_problem(cfg: TuneConfig) -> Problem:
     used |= {"sum_reversal"} if obj.reversal else set()
 
     mode = cfg.gradient_mode
+    unc = cfg.uncertainty
+    draws0 = None if unc is None else next(unc.training(TuneConfigError))
+
+    def sampled(p, row):
+        """``p`` with the sampled paths set to one draw (after the scenario's overrides)."""
+        for j, path in enumerate(unc.paths):
+            p = replace_leaf(p, path, row[j])
+        return p
 
     def metrics(theta, p, differentiable=True):
         for spec in cfg.params:
@@ -153,8 +175,16 @@ def build_problem(cfg: TuneConfig) -> Problem:
         return jnp.where(m.diverged | (m.count == 0), jnp.inf, j)
 
     def make(scen_tree):
-        def objective(theta, differentiable=True):
-            return jnp.mean(jax.vmap(lambda p: one(theta, p, differentiable))(scen_tree))
+        def objective(theta, differentiable=True, draws=None):
+            def scenario(p):
+                if draws is None:
+                    return one(theta, p, differentiable)
+                # the mean over the sampled plants (inf if any diverges), vmapped
+                return jnp.mean(
+                    jax.vmap(lambda row: one(theta, sampled(p, row), differentiable))(draws)
+                )
+
+            return jnp.mean(jax.vmap(scenario)(scen_tree))
 
         def scenario_rms(theta):
             m = jax.vmap(lambda p: metrics(theta, p, differentiable=False))(scen_tree)
@@ -164,16 +194,19 @@ def build_problem(cfg: TuneConfig) -> Problem:
 
     objective, rms = make(scen)
     heur = (None, None) if cfg.heuristic is None else make(stacked(cfg.heuristic))
-    heur_objective = None if heur[0] is None else lambda theta: heur[0](theta, False)
+    d0 = None if draws0 is None else jnp.asarray(draws0)
+    heur_objective = None if heur[0] is None else lambda theta: heur[0](theta, False, d0)
     theta0 = {p.name: p.to_z(jax.tree.map(jnp.asarray, p.init)) for p in cfg.params}
     return Problem(
         cfg,
-        lambda theta: objective(theta),
+        lambda theta: objective(theta, draws=d0),
         heur_objective,
         rms,
         heur[1],
         theta0,
         base,
         gradient=mode,
-        plain_objective=lambda theta: objective(theta, differentiable=False),
+        plain_objective=lambda theta: objective(theta, differentiable=False, draws=d0),
+        sampled_objective=None if unc is None else lambda theta, d: objective(theta, draws=d),
+        draws0=draws0,
     )

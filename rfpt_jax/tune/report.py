@@ -272,3 +272,76 @@ def summary_lines(summary: Mapping[str, Any]) -> list[str]:
         for k in keys
         if k in summary
     ]
+
+
+#: marker colours of the stability classes in the held-out figure
+CLASS_COLORS = {
+    "converged": "tab:green",
+    "bounded": "tab:orange",
+    "false_fixed_point": "tab:purple",
+    "chattering": "tab:red",
+    "diverged": "k",
+}
+
+
+def write_holdout_figure(
+    out: Path, problem: Problem, block: Mapping[str, Any], detail: Mapping[str, Any]
+) -> None:
+    """``holdout.png`` (robust tuning, first scenario): the distribution (ECDF) of the class
+    RMS over the held-out draws for each labelled controller, with the tolerance (a diverged
+    draw counts as never reaching it), and, per tuned controller, its draws over the first two
+    sampled paths (the first path and the class RMS for one path), coloured by class."""
+    cfg = problem.config
+    exp = cfg.run.experiment
+    sc = cfg.scenarios[0].name
+    names = list(exp.error_names)
+    on = list(exp.classified_on)
+    runs = {label: by[sc] for label, by in detail["runs"].items()}
+    tuned = [lb for lb in ("nominal", "robust") if lb in runs]
+    fig, axes = plotting.subplots(1, 1 + len(tuned), figsize=(5.2 * (1 + len(tuned)), 4.6))
+    axes = np.atleast_1d(axes)
+    ax = axes[0]
+
+    def crms(run):
+        r = np.stack([np.asarray(run[f"rms_{e}"], dtype=float) for e in on], axis=1)
+        r = np.where(np.isnan(r), np.inf, r)  # null in JSON: diverged (inf) or no samples
+        return r.max(axis=1)
+
+    for label, run in runs.items():
+        r = np.sort(crms(run))
+        n = r.size
+        res = block["holdout_results"][label][sc]
+        ax.step(r[np.isfinite(r)], (np.arange(n) + 1)[np.isfinite(r)] / n, where="post",
+                label=f"{label}: p_conv {res['p_converged']:.3f} "
+                f"[{res['p_converged_lo']:.2f}, {res['p_converged_hi']:.2f}]")  # fmt: skip
+    ax.axvline(block["tolerance"], color="k", ls="--", lw=1, label="tolerance")
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel(f"class RMS over the window (max of {', '.join(on)})")
+    ax.set_ylabel("fraction of held-out draws")
+    ax.set_title(f"{len(r)} held-out draws (seed {block['holdout_seed']})", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    paths = list(detail["draws"])
+    x = np.asarray(detail["draws"][paths[0]])
+    for ax, label in zip(axes[1:], tuned, strict=True):
+        cls = np.asarray(runs[label]["class"])
+        y = np.asarray(detail["draws"][paths[1]]) if len(paths) > 1 else crms(runs[label])
+        for c, color in CLASS_COLORS.items():
+            sel = cls == c
+            if sel.any():
+                ax.scatter(x[sel], y[sel], s=10, color=color, label=f"{c} ({int(sel.sum())})")
+        ax.set_xlabel(paths[0])
+        ax.set_ylabel(paths[1] if len(paths) > 1 else "class RMS")
+        if len(paths) == 1:
+            ax.set_yscale("log")
+        ax.set_title(f"{label} tune: class of each held-out draw", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle(
+        f"rfpt tune {exp.name} {cfg.run.controller}: robust vs nominal tune on held-out "
+        f"plants ({sc}; errors {', '.join(names)})",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(out / "holdout.png", dpi=110)
+    plotting.close(fig)
