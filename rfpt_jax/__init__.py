@@ -118,6 +118,7 @@ __getattr__, __dir__, __all__ = lazy.attach(
         "sweep",
         "tune",
         "tuning",
+        "uncertainty",
         "usercode",
         "vs",
     ),
