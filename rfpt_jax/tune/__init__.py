@@ -3,7 +3,8 @@
 
 Parts: :mod:`.config` (the config), :mod:`.problem` (the objective), :mod:`.gradient`
 (forward or reverse mode), :mod:`.optimise` (the optimiser, multi-start, gradient cost),
-:mod:`.report` (``tuned.json``, figures, ``run.toml``).
+:mod:`.report` (``tuned.json``, figures, ``run.toml``), :mod:`.sampling` (``[uncertainty]``:
+the sampled plants of each step) and :mod:`.holdout` (the tuned controllers on held-out draws).
 
 Optax on any parameters of an experiment.
 
@@ -96,6 +97,12 @@ Config (TOML, ``sweeps/tune-*.toml``)::
     set = { "initial_state.x1" = 0.5 }
     [heuristic]                    # optional: the configuration to compare with
     "rfpt.zeta_schedule" = 0.0     # (objective_heuristic in tuned.json)
+    [uncertainty]                  # optional: robust tuning, J averaged over sampled plants
+    samples = 16                   # (:mod:`.sampling`, :mod:`.holdout`, docs/uncertainty.md)
+    seed = 1
+    resample = true
+    holdout = 256
+    "plant.beta2" = { relative = 0.3 }
 
 ``rfpt.A``-style short paths name the controller's own transform, as in sweeps.
 """

@@ -290,7 +290,8 @@ def write_holdout_figure(
     """``holdout.png`` (robust tuning, first scenario): the distribution (ECDF) of the class
     RMS over the held-out draws for each labelled controller, with the tolerance (a diverged
     draw counts as never reaching it), and, per tuned controller, its draws over the first two
-    sampled paths (the first path and the class RMS for one path), coloured by class."""
+    sampled paths (the first path and the class RMS for one path), coloured by their class
+    RMS on one scale, the draws of any class but ``converged`` marked by class."""
     cfg = problem.config
     exp = cfg.run.experiment
     sc = cfg.scenarios[0].name
@@ -324,19 +325,33 @@ def write_holdout_figure(
     ax.grid(alpha=0.3)
     paths = list(detail["draws"])
     x = np.asarray(detail["draws"][paths[0]])
+    logs = {lb: np.log10(crms(runs[lb])) for lb in tuned}
+    finite = np.concatenate([v[np.isfinite(v)] for v in logs.values()] or [np.zeros(1)])
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     for ax, label in zip(axes[1:], tuned, strict=True):
         cls = np.asarray(runs[label]["class"])
-        y = np.asarray(detail["draws"][paths[1]]) if len(paths) > 1 else crms(runs[label])
+        y = np.asarray(detail["draws"][paths[1]]) if len(paths) > 1 else 10 ** logs[label]
+        ok = np.isfinite(logs[label])
+        sc_ = ax.scatter(x[ok], y[ok], s=12, c=logs[label][ok], cmap="viridis", vmin=lo,
+                         vmax=hi)  # fmt: skip
+        fig.colorbar(sc_, ax=ax, label="log10 class RMS")
         for c, color in CLASS_COLORS.items():
             sel = cls == c
-            if sel.any():
-                ax.scatter(x[sel], y[sel], s=10, color=color, label=f"{c} ({int(sel.sum())})")
+            if c != "converged" and sel.any():
+                ax.scatter(x[sel], y[sel], s=40, marker="x", color=color,
+                           label=f"{c} ({int(sel.sum())})")  # fmt: skip
+        n_conv = int(np.sum(cls == "converged"))
         ax.set_xlabel(paths[0])
         ax.set_ylabel(paths[1] if len(paths) > 1 else "class RMS")
         if len(paths) == 1:
             ax.set_yscale("log")
-        ax.set_title(f"{label} tune: class of each held-out draw", fontsize=9)
-        ax.legend(fontsize=7)
+        ax.set_title(
+            f"{label} tune: class RMS of each held-out draw\n({n_conv} of {cls.size} "
+            "converged; any other class marked x)",
+            fontsize=9,
+        )
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.suptitle(
         f"rfpt tune {exp.name} {cfg.run.controller}: robust vs nominal tune on held-out "
         f"plants ({sc}; errors {', '.join(names)})",
