@@ -200,7 +200,13 @@ def write_figures(
     ax.set_yscale("log")
     ax.set_xlabel("optimisation step")
     ax.set_ylabel("objective J")
-    ax.set_title(f"{title}: objective per step")
+    unc = cfg.uncertainty
+    if unc is None:
+        ax.set_title(f"{title}: objective per step")
+    else:
+        drawn = "its own" if unc.resample else "the same"
+        ax.set_title(f"{title}: objective per step\n(mean over {drawn} {unc.samples} sampled "
+                     "plants each step)", fontsize=10)  # fmt: skip
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
