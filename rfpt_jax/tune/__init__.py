@@ -150,9 +150,10 @@ def tune(
     warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Tune what ``config`` (a :class:`TuneConfig` or a config file) names and write
-    ``tuned.json``, ``loss.png``, ``tracking.png`` and ``run.toml`` into ``out`` (checked
-    before any work; replaced only if it holds an earlier tune, or with ``force``).  Returns
-    the content of ``tuned.json``.  ``log`` gets progress lines, ``warn`` stopped starts.
+    ``tuned.json``, ``loss.png``, ``tracking.png`` and ``run.toml`` (with ``[uncertainty]``
+    also ``holdout.json`` and ``holdout.png``, after the same tune without it) into ``out``
+    (checked before any work; replaced only if it holds an earlier tune, or with ``force``).
+    Returns the content of ``tuned.json``.  ``log`` gets progress lines, ``warn`` stopped starts.
 
     Shapes: each tuned parameter keeps its shape in the experiment's tree (a scalar, a ζ
     schedule ``(n,)``, a group of arrays); starts are stacked on a leading axis.

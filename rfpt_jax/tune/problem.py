@@ -26,7 +26,9 @@ class Problem:
     ``objective(theta)`` and ``scenario_rms(theta)`` take ``theta`` as ``{name: z}`` in the
     optimiser's coordinates; ``natural(theta)`` gives the parameter values.  ``objective`` is
     the loop the gradient goes through: in reverse mode checkpointed and with the NaN-safe VJP
-    (``jax.grad`` of it is safe), in forward mode the plain loop, for ``jax.jvp``.
+    (``jax.grad`` of it is safe), in forward mode the plain loop, for ``jax.jvp``.  Under
+    ``[uncertainty]`` it is the mean over the sampled plants of step 0 (:attr:`draws0`);
+    :attr:`sampled_objective` takes any step's draws.
     """
 
     config: TuneConfig
