@@ -226,3 +226,17 @@ def test_a_scenario_setting_a_sampled_path_is_refused():
     src = SRC | {"scenarios": [{"name": "heavy", "set": {"plant.J": 2.0}}]}
     with pytest.raises(TuneConfigError, match="set by a scenario"):
         tune.parse_config(src)
+
+
+def test_shipped_config_is_the_done_when_case():
+    """sweeps/tune-robot-arm-robust.toml: the robot arm's RFPT controller, J and mgl uniform
+    within +-40 % of the true arm's, 256 held-out draws of another seed, against the nominal."""
+    cfg = tune.load_config(ROOT / "sweeps" / "tune-robot-arm-robust.toml")
+    unc = cfg.uncertainty
+    assert cfg.run.experiment.name == "robot-arm" and cfg.run.controller == "RFPT"
+    assert unc.paths == ("plant.J", "plant.mgl") and unc.nominal and unc.resample
+    assert [(d.kind, d.a, d.b) for d in unc.distributions] == [
+        ("relative", pytest.approx(0.72), pytest.approx(1.68)),
+        ("relative", pytest.approx(4.8), pytest.approx(11.2)),
+    ]
+    assert unc.holdout == 256 and unc.holdout_seed != unc.seed
