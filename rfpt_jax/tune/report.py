@@ -359,8 +359,8 @@ def write_holdout_figure(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     fig.suptitle(
-        f"rfpt tune {exp.name} {cfg.run.controller}: robust vs nominal tune on held-out "
-        f"plants ({sc}; errors {', '.join(names)})",
+        f"rfpt tune {exp.name} {cfg.run.controller} on held-out plants: {', '.join(runs)} "
+        f"({sc}; errors {', '.join(names)})",
         fontsize=10,
     )
     fig.tight_layout()
