@@ -177,8 +177,8 @@ def tune(
     unc = cfg.uncertainty
     if unc is not None:
         say(
-            f"robust: the objective is the mean over {unc.samples} sampled plants "
-            f"({', '.join(unc.paths)}; seed {unc.seed}, "
+            f"robust: the objective is the mean over {unc.samples} draws of "
+            f"{', '.join(unc.paths)} (seed {unc.seed}, "
             + ("new draws every step)" if unc.resample else "the same draws every step)")
         )
     result = optimise(problem, log=say)

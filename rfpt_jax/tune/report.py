@@ -205,8 +205,8 @@ def write_figures(
         ax.set_title(f"{title}: objective per step")
     else:
         drawn = "its own" if unc.resample else "the same"
-        ax.set_title(f"{title}: objective per step\n(mean over {drawn} {unc.samples} sampled "
-                     "plants each step)", fontsize=10)  # fmt: skip
+        ax.set_title(f"{title}: objective per step\n(mean over {drawn} {unc.samples} draws of "
+                     "the sampled parameters each step)", fontsize=10)  # fmt: skip
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -359,7 +359,7 @@ def write_holdout_figure(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     fig.suptitle(
-        f"rfpt tune {exp.name} {cfg.run.controller} on held-out plants: {', '.join(runs)} "
+        f"rfpt tune {exp.name} {cfg.run.controller} on held-out draws: {', '.join(runs)} "
         f"({sc}; errors {', '.join(names)})",
         fontsize=10,
     )
