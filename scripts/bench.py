@@ -41,6 +41,7 @@ so ``max_abs_diff_rms_e1_all_points`` is large there and means nothing.
     python scripts/bench.py --sizes 256,1024,4096,16384 [--repeats 3] --out DIR
     python scripts/bench.py --platform gpu [--sizes ...] --out DIR
     python scripts/bench.py --widths 1989,2048 [--repeats 3] [--horizon 2] --out DIR
+    python scripts/bench.py --uncertainty 32x32 [--repeats 3] [--horizon 5] --out DIR
 
 ``--sizes`` measures the project's sweep (``run_sweep`` into a zarr store, its default
 4096-point blocks) against the fused loops at each batch size, interleaved and repeated
@@ -55,6 +56,22 @@ one block of each width (interleaved, the fastest of ``--repeats`` after a warm-
 horizon 2 s), padded as the sweep pads (``padded_size``: ``LANES`` points per device) and by
 the old rule (rounded to the device count only), each relative to the last width
 (``DIR/bench.json``, ``widths``): the odd-width cliff of ``docs/engine.md``.
+
+``--uncertainty GxS`` measures the cost of ``[uncertainty]`` (issue #27): a sweep of ``G``
+grid points (``A x K``) under ``S`` sampled slaves (``alpha2``, ``beta2``, ``delta2`` within
++-30 %) against two plain sweeps of as many (``M = G x S``) closed loops: ``plain``, ``A x K``
+alone (the slave's parameters are constants of the compiled loop), and ``plain_plant``, the
+same ``G`` points of ``A x K`` times a grid of the three parameters over the same ranges (the
+same batched plant, without the sampling).  All run through :func:`rfpt_jax.sweep.run_sweep`
+into their stores, interleaved, the fastest ``run_s`` of ``--repeats`` kept (compilation
+excluded), in trajectory-cycles per second per point (per grid point x sample):
+``ratio_<baseline>`` is uncertainty / baseline of the fastest runs,
+``ratio_<baseline>_median_of_rounds`` the median of each round's ratio (its sweeps ran back
+to back, under the same load).  The same grids as one block each through the compiled batch
+function alone give ``engine_wall_ratio_<baseline>`` and ``engine_cpu_ratio_<baseline>``
+(process CPU time: the steadiest on a machine shared with other work).  Setup and the
+reduction into ``results.zarr`` (quantiles, intervals) run outside ``run_s`` and are reported
+apart (``reduce_and_setup_s``).  ``DIR/bench.json``: ``uncertainty``.
 
 ``--points N`` sweeps an ``N``-point grid (a scale test: short horizon, chunked, bounded
 memory); the numpy program then runs on a sample of the grid.  ``DIR/bench.json`` gets the
@@ -632,6 +649,156 @@ def widths_table(
     return rows
 
 
+SAMPLED = ("alpha2", "beta2", "delta2")
+
+
+def _three_factors(n: int) -> tuple[int, int, int]:
+    """``n`` as a product of three factors, as even as they come (``32 -> (4, 4, 2)``)."""
+    best = (n, 1, 1)
+    for a in range(1, n + 1):
+        for b in range(1, n // a + 1):
+            if n % (a * b) == 0:
+                c = n // (a * b)
+                if max(a, b, c) < max(best):
+                    best = (a, b, c)
+    return best
+
+
+def uncertainty_source(
+    n_a: int,
+    n_k: int,
+    horizon: float,
+    window: tuple[float, float],
+    samples: int = 0,
+    plant_grid: tuple[int, int, int] | None = None,
+) -> str:
+    """The bench's ``A x K`` sweep config; under ``samples`` sampled slaves (``alpha2``,
+    ``beta2``, ``delta2`` within +-30 %) when positive; with ``plant_grid``, those three as
+    plain linspace axes over the same ranges instead."""
+    text = sweep_source(*grid_axes(n_a, n_k), horizon, window)
+    if plant_grid is not None:
+        plant = get("ch6-duffing").params["plant"]
+        for path, n in zip(SAMPLED, plant_grid, strict=True):
+            lo, hi = sorted((0.7 * float(plant[path]), 1.3 * float(plant[path])))
+            text += f'"plant.{path}" = {{ linspace = [{lo!r}, {hi!r}, {n}] }}\n'
+    if samples:
+        text += f"\n[uncertainty]\nsamples = {samples}\nseed = 1\n" + "".join(
+            f'"plant.{p}" = {{ relative = 0.3 }}\n' for p in SAMPLED
+        )
+    return text
+
+
+#: the baselines of ``--uncertainty``: a plain A x K sweep, and a plain sweep that varies the
+#: sampled parameters over a grid (the same batched plant, without the sampling)
+BASELINES = ("plain", "plain_plant")
+
+
+def uncertainty_table(
+    grid: int, samples: int, out: Path, *, horizon: float, repeats: int, chunk: int, devices
+) -> dict[str, Any]:
+    """Per-point throughput of ``grid`` x ``samples`` sampled loops against plain sweeps of
+    as many points (see the module's docstring); the sweeps run ``repeats`` times,
+    interleaved, into fresh directories, and the fastest ``run_s`` of each is kept."""
+    import xarray as xr
+
+    from rfpt_jax.sweep import load_config, run_sweep
+
+    m = grid * samples
+    window = (horizon / 2, horizon)
+    k_plain = max(d for d in range(1, 33) if m % d == 0)  # exact shapes: m and grid points
+    k_grid = max(d for d in range(1, 9) if grid % d == 0)
+    shapes = {
+        "plain": (m // k_plain, k_plain, 0, None),
+        "plain_plant": (grid // k_grid, k_grid, 0, _three_factors(samples)),
+        "uncertainty": (grid // k_grid, k_grid, samples, None),
+    }
+    cfgs = {}
+    for name, (n_a, nk, s, plant_grid) in shapes.items():
+        path = out / f"{name}.toml"
+        path.write_text(uncertainty_source(n_a, nk, horizon, window, s, plant_grid))
+        cfgs[name] = load_config(path)
+    n_cycles = int(round(horizon / cfgs["plain"].dt_cycle))
+    runs: dict[str, list[float]] = {name: [] for name in cfgs}
+    reduce_s = np.inf
+    for r in range(repeats + 1):  # the first round compiles (or loads the cache): not kept
+        for name, cfg in cfgs.items():
+            d = out / f"{name}-sweep"
+            if d.exists():
+                shutil.rmtree(d)
+            t0 = time.perf_counter()
+            plan = run_sweep(cfg, d, chunk=chunk, devices=devices)
+            wall = time.perf_counter() - t0
+            t = json.loads(xr.open_zarr(plan.store).attrs["timings"])
+            if r:
+                runs[name].append(t["run_s"])
+                if name == "uncertainty":
+                    reduce_s = min(reduce_s, wall - t["run_s"] - t["compile_s"])
+    engine = engine_times(cfgs, devices, repeats)
+    points = {name: cfg.size for name, cfg in cfgs.items()}
+    best = {name: min(v) for name, v in runs.items()}
+    rates = {name: points[name] * n_cycles / best[name] for name in cfgs}
+    row: dict[str, Any] = {
+        "points": points,
+        "grid_points": grid,
+        "samples": samples,
+        "plant_grid": list(_three_factors(samples)),
+        "n_cycles": n_cycles,
+        "run_s": runs,
+        "cycles_per_s": rates,
+        "reduce_and_setup_s": reduce_s,
+        "engine": engine,
+    }
+    for b in BASELINES:
+        # each round's sweeps ran back to back under the same load: their ratio, per round
+        rounds = [p / u for p, u in zip(runs[b], runs["uncertainty"], strict=True)]
+        row[f"ratio_{b}"] = rates["uncertainty"] / rates[b]
+        row[f"ratio_{b}_median_of_rounds"] = float(np.median(rounds))
+        row[f"engine_wall_ratio_{b}"] = min(engine[b]["wall"]) / min(engine["uncertainty"]["wall"])
+        row[f"engine_cpu_ratio_{b}"] = min(engine[b]["cpu"]) / min(engine["uncertainty"]["cpu"])
+    print(
+        f"{m} points, {n_cycles} cycles: plain A x K {rates['plain']:.3g}, plain A x K x "
+        f"{'x'.join(SAMPLED)} {rates['plain_plant']:.3g}, [uncertainty] {grid} grid points x "
+        f"{samples} samples {rates['uncertainty']:.3g} cycles/s",
+        flush=True,
+    )
+    for b in BASELINES:
+        print(
+            f"  [uncertainty] / {b}: sweep {row[f'ratio_{b}']:.3f} (fastest of each), "
+            f"{row[f'ratio_{b}_median_of_rounds']:.3f} (median of rounds); compiled batch "
+            f"alone {row[f'engine_wall_ratio_{b}']:.3f} wall, "
+            f"{row[f'engine_cpu_ratio_{b}']:.3f} process CPU time",
+            flush=True,
+        )
+    print(f"  setup and reduction outside run_s: {reduce_s:.2f} s", flush=True)
+    return row
+
+
+def engine_times(cfgs: dict[str, Any], devices, repeats: int) -> dict[str, dict[str, list]]:
+    """Wall and process-CPU seconds of each config's compiled batch function
+    (``sweep.batch_function``) on its whole grid as one block, interleaved, ``repeats`` calls
+    each after a warm-up.  CPU time counts only the time this process was scheduled, so on a
+    machine shared with other work it is the steadier measure of what a point costs."""
+    from rfpt_jax.sweep import batch_function, block_columns
+    from rfpt_jax.sweep.geometry import padded_size
+
+    compiled = {}
+    for name, cfg in cfgs.items():
+        n = cfg.size
+        size = padded_size((n,), len(devices))
+        cols = [jnp.asarray(c) for c in block_columns(cfg, (slice(0, n),), size, np.arange(n))]
+        fn = batch_function(cfg, devices).lower(cols).compile()
+        jax.block_until_ready(fn(cols))
+        compiled[name] = (fn, cols)
+    times: dict[str, dict[str, list]] = {name: {"wall": [], "cpu": []} for name in cfgs}
+    for _ in range(repeats):
+        for name, (fn, cols) in compiled.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            jax.block_until_ready(fn(cols))
+            times[name]["cpu"].append(time.process_time() - c0)
+            times[name]["wall"].append(time.perf_counter() - t0)
+    return times
+
+
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KB on Linux
 
@@ -783,6 +950,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument(
         "--widths", help="comma-separated batch widths: the per-point rate by width only"
     )
+    ap.add_argument(
+        "--uncertainty",
+        metavar="GxS",
+        help="G grid points x S samples against a plain sweep of G*S points (e.g. 32x32)",
+    )
     ap.add_argument("--platform", choices=("cpu", "gpu"), default="cpu")
     args = ap.parse_args(argv)
 
@@ -800,6 +972,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   "n_devices": len(devices), "cpu": cpu_model(), "cpu_count": os.cpu_count(),
                   "horizon_s": horizon, "repeats": args.repeats, "load_before": load,
                   "widths": rows}  # fmt: skip
+        (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+        return result
+    if args.uncertainty is not None:
+        gs = _positive_ints(ap, "--uncertainty", args.uncertainty.replace("x", ","), args.repeats)
+        if len(gs) != 2:
+            ap.error(f"--uncertainty: expected GxS (e.g. 32x32), got {args.uncertainty!r}")
+        grid, samples = gs
+        horizon = args.horizon if args.horizon is not None else 5.0
+        load = _start_table(args.out, horizon, devices)
+        row = uncertainty_table(grid, samples, args.out, horizon=horizon, repeats=args.repeats,
+                                chunk=args.chunk or 4096, devices=devices)  # fmt: skip
+        result = {"mode": "uncertainty", "platform": devices[0].platform,
+                  "device": device_name(), "n_devices": len(devices), "cpu": cpu_model(),
+                  "cpu_count": os.cpu_count(), "horizon_s": horizon, "repeats": args.repeats,
+                  "load_before": load, "load_after": os.getloadavg(),
+                  "uncertainty": row}  # fmt: skip
         (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
         return result
     if args.platform != "cpu" or args.sizes is not None:
