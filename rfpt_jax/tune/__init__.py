@@ -194,7 +194,7 @@ def tune(
             f"start {s} stopped at step {result.stopped_at[s]}: {result.status[s]} "
             "(reported in tuned.json)"
         )
-    cost = gradient_cost(problem)
+    cost = gradient_cost(problem, result=result)
     detail = None
     if unc is not None:
         nominal = None
