@@ -167,6 +167,26 @@ CLAIMS = (
         n=SHORT_S,
         lhs="longest episode (s)",
     ),
+    Claim(
+        "though chattering affects the system, C2's tracking error is significantly smaller "
+        "(Fig. 8.4): RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote="As it can be seen, though chattering affects the system, the tracking error "
+        "achieved by C_2 is significantly smaller.",
+        source="ch. 8.2, Fig. 8.4",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "with C2 the tracking error is significantly smaller, even with the chattering (Fig. "
+        "8.4 caption): RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote="With C_2 the tracking error is significantly smaller (even with the chattering "
+        "effect).",
+        source="ch. 8.2, Fig. 8.4 (caption)",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+    ),
 )
 
 
@@ -317,6 +337,26 @@ READINGS = (
         ),
         experiment="rfpt_jax.experiments.ch8_vdp:EXPERIMENT_SCALAR",
         quote="To save computational time a different form of the function is used from this point",
+    ),
+    Reading(
+        name="v-zeta-10",
+        description="the tuning's speed v_zeta = 10/s instead of 1/s (the thesis gives none)",
+        overrides={"rfpt.G1.v_zeta": 10.0},
+        quote="The velocity of function ϑ can be determined as $\\dot{\\zeta} = \\pm v_{\\zeta}$ "
+        "where $v_{\\zeta} > 0$ is constant.",
+    ),
+    Reading(
+        name="beta-0.9",
+        description="the chattering detector's forgetting beta = 0.9 instead of 0.5",
+        overrides={"rfpt.G1.beta": 0.9},
+        quote="where $\\beta \\in (0, 1)$ is a free parameter",
+    ),
+    Reading(
+        name="eps-0.003",
+        description="the push-down of the A_i per chattering cycle eps = 0.003 instead of 0.01 "
+        "(A_i := 10^-eps A_i)",
+        overrides={"rfpt.G1.eps": 0.003},
+        quote="where $\\epsilon \\in \\mathbb{R}$ and $\\epsilon > 0$",
     ),
     Reading(
         name="zeta-saturates",
