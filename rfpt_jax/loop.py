@@ -20,6 +20,7 @@ vmapped batch nor puts NaNs into gradients.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Collection, Mapping
 from typing import Any, NamedTuple
 
@@ -131,6 +132,22 @@ ALL_METRICS: frozenset[str] = frozenset(Metrics._fields)
 #: the metrics that are always accumulated, whatever ``metrics=`` selects
 BASE_METRICS: frozenset[str] = frozenset(
     {"sum_sq", "count", "diverged", "diverged_at", "solver_failures"}
+)
+#: the metrics a cycle outside the window leaves unchanged (every update is gated by it)
+WINDOW_METRICS: frozenset[str] = frozenset(
+    {
+        "sum_sq",
+        "max_abs",
+        "count",
+        "max_abs_dG",
+        "noncontractive",
+        "max_rho_dG",
+        "rho_noncontractive",
+        "chatter",
+        "max_abs_u",
+        "sum_sq_u",
+        "sum_reversal",
+    }
 )
 
 
@@ -378,6 +395,7 @@ def simulate(
     unroll: int = 1,
     split_state: bool = False,
     nan_safe_vjp: bool = True,
+    split_window: bool = False,
 ) -> SimResult:
     """Run the closed loop for ``n_cycles`` cycles of ``dt_cycle`` seconds.
 
@@ -419,6 +437,15 @@ def simulate(
     is batched; each point keeps its own copy of them, which stops where the point diverges, so
     ``final_state`` and what the controller sees are the same as in the vector layout (other
     integrators take ``vector_field`` whole).
+    ``split_window`` (with ``save=False`` and ``checkpoint=0``; what sweeps run): when the
+    window's start, ``t0`` and ``dt_cycle`` are numbers, the cycles that start certainly
+    before the window run in a loop of their own that updates none of the window's metrics
+    (:data:`WINDOW_METRICS`: their updates there change nothing): the same numbers, bit for
+    bit, with fewer per-point arrays written per cycle, for a second copy of the loop body to
+    compile (``docs/engine.md``, issue 26).  A controller whose spectral radius is its
+    ``|G'|`` (a scalar iteration) has ``max_rho_dG``/``rho_noncontractive`` copied from
+    ``max_abs_dG``/``noncontractive`` after the loop instead of accumulated twice (the same
+    numbers).
     ``nan_safe_vjp``: each cycle's integration carries a custom VJP that zeroes non-finite
     cotangents, so a gradient through a batch with a diverging point is not NaN
     (:func:`_cycle_step`).  The forward computation is the same without it (bit for bit), and
@@ -473,7 +500,13 @@ def simulate(
     def frozen(xs, xe):  # the state a point has (its exogenous part frozen with it)
         return _pack(_with(xs, exo_idx, xe))
 
-    def cycle(n, carry):
+    # set while the cycle is traced: whether the controller's spectral radius is its |G'| (a
+    # scalar iteration, or no radius given), so that ``max_rho_dG``/``rho_noncontractive`` are
+    # copies of ``max_abs_dG``/``noncontractive`` after the loop instead of two more per-point
+    # arrays the cycle writes (:func:`_copy_rho`)
+    same_rho: dict[str, bool] = {}
+
+    def cycle(n, carry, windowed=True):
         xs, xe, c_state, r_obs, started, u_prev, buf, m = carry
         x = frozen(xs, xe)
         t = t0 + jnp.asarray(n, dtype=dt.dtype) * dt
@@ -539,12 +572,21 @@ def simulate(
                 + _select(in_window & started, jax.nn.relu(-jnp.sum(u_prev * u_applied)), 0.0)
             ),
         }
-        # an unselected metric is carried unchanged (XLA drops it from the loop)
-        m = Metrics(**{k: upd[k]() if k in want else getattr(m, k) for k in Metrics._fields})
+        # an unselected metric is carried unchanged (XLA drops it from the loop); a cycle before
+        # the window (``windowed=False``) leaves the window's metrics as they are, which is
+        # what their updates would do there, bit for bit (every one is gated by ``in_window``)
+        active = want if windowed else want - WINDOW_METRICS
+        same_rho["v"] = info.rho is None or info.rho is info.dG
+        if same_rho["v"]:
+            active = active - {k for k, v in RHO_COPIES.items() if v in want}
+        m = Metrics(**{k: upd[k]() if k in active else getattr(m, k) for k in Metrics._fields})
         aux = jnp.zeros((0,), dtype=x.dtype) if info.aux is None else info.aux
         record = (t, x, u_applied, info.r_d, info.r, r_obs_next, dG, aux)
         carry = (xs_next, xe, c_next, r_obs_next, jnp.asarray(True), u_applied, buf_next, m)
         return carry, record
+
+    def fix(m):
+        return _copy_rho(m, want) if same_rho.get("v") else m
 
     xe0 = tuple(xs0[i] for i in exo_idx)
     carry0 = (xs0, xe0, c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
@@ -565,9 +607,25 @@ def simulate(
             carry, _ = jax.lax.scan(segment, carry0, jnp.arange(n_seg))
             n0 = n_seg * checkpoint
             carry = jax.lax.fori_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
+            return SimResult(None, fix(carry[-1]), frozen(carry[0], carry[1]))
         else:
-            carry = jax.lax.fori_loop(0, n_cycles, body, carry0, unroll=min(unroll, n_cycles))
-        return SimResult(None, carry[-1], frozen(carry[0], carry[1]))
+            # the cycles certainly before the window run in a loop of their own that writes
+            # none of the window's metrics (issue 26: fewer per-point arrays per cycle)
+            n_pre = _cycles_before_window(t0, dt_cycle, window, n_cycles) if split_window else 0
+            carry = carry0
+            if n_pre:
+                carry = jax.lax.fori_loop(
+                    0,
+                    n_pre,
+                    lambda n, c: cycle(n, c, windowed=False)[0],
+                    carry,
+                    unroll=min(unroll, n_pre),
+                )
+            if n_pre < n_cycles:
+                carry = jax.lax.fori_loop(
+                    n_pre, n_cycles, body, carry, unroll=min(unroll, n_cycles - n_pre)
+                )
+        return SimResult(None, fix(carry[-1]), frozen(carry[0], carry[1]))
 
     def block(carry, b):
         n0 = b * save_every
@@ -578,4 +636,35 @@ def simulate(
 
     carry, rec = jax.lax.scan(block, carry0, jnp.arange(n_cycles // save_every))
     traj = Trajectory(*rec)
-    return SimResult(traj, carry[-1], frozen(carry[0], carry[1]))
+    return SimResult(traj, fix(carry[-1]), frozen(carry[0], carry[1]))
+
+
+def _cycles_before_window(t0, dt_cycle, window, n_cycles: int) -> int:
+    """How many leading cycles start certainly before the window opens: ``floor((t_start -
+    t0) / dt) - 1``, so the last of them starts at least one cycle before ``t_start`` (far
+    beyond the rounding of ``t_n = t0 + n dt``); 0 without a window, or when ``t0``,
+    ``dt_cycle`` or the window's start is traced, not finite, or ``dt`` is too small beside
+    them for that margin to be safe.  Those cycles are outside the window whatever the
+    point, so their window metrics' updates are no-ops."""
+    if window is None:
+        return 0
+    values = (t0, dt_cycle, window[0])
+    if any(isinstance(v, jax.core.Tracer) for v in values):
+        return 0
+    t0f, dtf, tsf = (float(v) for v in values)
+    if not all(math.isfinite(v) for v in values) or dtf <= 1e-9 * max(abs(t0f), abs(tsf), 1.0):
+        return 0
+    return max(0, min(n_cycles, math.floor((tsf - t0f) / dtf) - 1))
+
+
+#: the metrics a scalar iteration's cycle need not write: its spectral radius is its |G'|
+#: (:func:`rfpt_jax.rfpt.contraction_measures`), so they equal these, bit for bit
+RHO_COPIES: dict[str, str] = {"max_rho_dG": "max_abs_dG", "rho_noncontractive": "noncontractive"}
+
+
+def _copy_rho(m: Metrics, want: frozenset[str]) -> Metrics:
+    """``m`` with each selected :data:`RHO_COPIES` metric set to its twin (the same updates
+    from the same initial value, so the same number), where the twin was accumulated."""
+    return m._replace(
+        **{k: getattr(m, v) for k, v in RHO_COPIES.items() if k in want and v in want}
+    )

@@ -462,6 +462,7 @@ def run_loop(
     metrics: Collection[str] | None = None,
     split_state: bool = False,
     nan_safe_vjp: bool = True,
+    split_window: bool = False,
 ) -> SimResult:
     """:func:`simulate` of ``controller`` on the experiment's plant, from its initial state,
     with its tracking errors and ``substeps`` fixed Tsit5 steps per cycle (traceable in ``p``:
@@ -482,6 +483,7 @@ def run_loop(
         metrics=metrics,
         split_state=split_state,
         nan_safe_vjp=nan_safe_vjp,
+        split_window=split_window,
     )
 
 

@@ -86,6 +86,7 @@ def batch_function(
             metrics=metrics,
             split_state=split_state,
             nan_safe_vjp=False,  # a sweep never differentiates: ~0.15 s less tracing
+            split_window=True,  # no window metrics before the window (docs/engine.md)
         )
 
     def one(values):
