@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import xarray as xr
 import zarr
 from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.lines import Line2D
@@ -44,8 +43,8 @@ from rfpt_jax.errors import ReportError as ReportError
 from rfpt_jax.experiments.registry import ExperimentError, info
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
-from rfpt_jax.sweep import markers
-from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH
+from rfpt_jax.sweep import arrays, basin, markers
+from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH, SETTING_AXES
 
 CLASS_COLORS = {
     "converged": "#1a9850",
@@ -81,8 +80,16 @@ def _ticks(da, dim, labels) -> list[str]:
     return [_label(labels, dim, v) for v in da[dim].values]
 
 
+def _dim_name(ds, dim: str) -> str:
+    """An axis's label: its name, and its coordinate's units where it has some
+    (``sim.dt_cycle (s)``)."""
+    units = ds[dim].attrs.get("units", "") if dim in ds.coords else ""
+    return f"{dim} ({units})" if units and units != "1" else dim
+
+
 def _axes_labels(ax, xs, ys, dims: Sequence[str], sel: Mapping[str, Any], labels) -> None:
-    """A heatmap panel's ticks (at most about 9 per axis), axis names and facet title."""
+    """A heatmap panel's ticks (at most about 9 per axis), axis names (``dims``: as
+    :func:`_dim_name` gives them) and facet title."""
     step = max(1, len(xs) // 9)
     ax.set_xticks(range(0, len(xs), step), xs[::step], rotation=45, ha="right", fontsize=8)
     ystep = max(1, len(ys) // 9)
@@ -195,7 +202,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
             yy, xx = np.nonzero(np.asarray(comp, dtype=bool))
             ax.plot(xx, yy, ls="", marker=".", ms=1.2, color="black", alpha=0.45)
             drew_mesh = True
-        _axes_labels(ax, xs, ys, dims, sel, labels)
+        _axes_labels(ax, xs, ys, [_dim_name(ds, d) for d in dims], sel, labels)
     for ax in list(axes.flat)[len(facets) :]:
         ax.set_visible(False)
     boundary = [Line2D([], [], color="black", ls="--", label=contour_label)]
@@ -230,12 +237,13 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
     plotting.close(fig)
 
 
-def stable_area(ds) -> dict[str, np.ndarray]:
-    """``{controller: share of converged points of the first two axes' plane}`` against the
-    ``mismatch`` coordinate (other axes are averaged over).  Shapes: each ``(n_mismatch,)``."""
+def stable_area(ds, dim: str = MISMATCH) -> dict[str, np.ndarray]:
+    """``{controller: share of converged points of the other axes}`` against the coordinate
+    ``dim`` (``mismatch``, or a swept setting such as ``sim.dt_cycle``): the share of the
+    first two axes' plane where they are the others.  Shapes: each ``(n_dim,)``."""
     conv = ds.stability == "converged"
     dims = list(ds.stability.dims)
-    plane = [d for d in dims if d not in (MISMATCH, CONTROLLER_DIM)]
+    plane = [d for d in dims if d not in (dim, CONTROLLER_DIM)]
     share = conv.mean(dim=plane)
     if CONTROLLER_DIM in share.dims:
         return {
@@ -245,15 +253,22 @@ def stable_area(ds) -> dict[str, np.ndarray]:
     return {str(ds.attrs["controller"]): np.asarray(share.values, dtype=float)}
 
 
-def _stable_area_figure(ds, path: Path, title: str) -> dict[str, np.ndarray]:
-    areas = stable_area(ds)
-    m = ds[MISMATCH].values
+def _stable_area_figure(ds, path: Path, title: str, dim: str = MISMATCH) -> dict[str, np.ndarray]:
+    """The converged share against ``dim`` (:func:`stable_area`), one curve per controller;
+    a setting axis (``sim.dt_cycle``) on a log scale when its values span a decade."""
+    areas = stable_area(ds, dim)
+    m = ds[dim].values
     fig, ax = plotting.subplots(figsize=(6.0, 4.0), layout="constrained")
     for c, a in areas.items():
         ax.plot(m, 100 * a, marker="o", ms=3.5, label=c)
-    ax.axvline(1.0, color="grey", lw=0.8, ls=":", label="experiment's model (mismatch = 1)")
-    ax.set_xlabel("mismatch (0: true model, 1: the experiment's model)")
-    dims = [d for d in ds.stability.dims if d not in (MISMATCH, CONTROLLER_DIM)][:2]
+    if dim == MISMATCH:
+        ax.axvline(1.0, color="grey", lw=0.8, ls=":", label="experiment's model (mismatch = 1)")
+        ax.set_xlabel("mismatch (0: true model, 1: the experiment's model)")
+    else:
+        ax.set_xlabel(_dim_name(ds, dim))
+        if m.min() > 0 and m.max() >= 10 * m.min():
+            ax.set_xscale("log")
+    dims = [d for d in ds.stability.dims if d not in (dim, CONTROLLER_DIM)][:2]
     ax.set_ylabel(f"converged share of {' x '.join(dims)} (%)")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
@@ -344,7 +359,10 @@ def check_markers(directory: Path) -> None:
     sweep, ``samples.zarr`` of an ``[uncertainty]`` sweep, every part and refinement level of
     a composite one.  A damaged store is refused in one line naming the blocks."""
     meta = _read_meta(directory)
-    if meta.get("parts"):  # the assembly: one marker over the whole store
+    uncertain = isinstance(meta.get("config"), dict) and "uncertainty" in meta["config"]
+    if uncertain:  # the reduced (or assembled) results.zarr: one marker over every array
+        _check_summary(directory)
+    elif meta.get("parts"):  # the assembly: one marker over the whole store
         if not meta.get("variables"):
             raise ReportError(
                 f"{str(directory / 'results.zarr')!r} was assembled before rfpt marked its "
@@ -356,6 +374,20 @@ def check_markers(directory: Path) -> None:
         config = sub.get("config") if isinstance(sub.get("config"), dict) else {}
         store = d / ("samples.zarr" if "uncertainty" in config else "results.zarr")
         _check_store(store, d, sub)
+        if "uncertainty" in config and d != directory and d.parent.name != "levels":
+            _check_summary(d)  # a part's own reduction
+
+
+def _check_summary(d: Path) -> None:
+    """Refuse ``d/results.zarr`` of an ``[uncertainty]`` sweep in one line unless it matches
+    its done-marker ``d/results_done.json`` (:func:`rfpt_jax.sweep.markers.check_store`)."""
+    store = d / "results.zarr"
+    what = markers.check_store(store, d / markers.SUMMARY_MARK)
+    if what is not None:
+        raise ReportError(
+            f"{str(store)!r} does not match its done-marker ({what}); re-run `rfpt sweep` "
+            "with the same --out to reduce it again"
+        )
 
 
 def _check_store(store: Path, d: Path, meta: Mapping[str, Any], *, whole: bool = False) -> None:
@@ -384,6 +416,13 @@ def _check_store(store: Path, d: Path, meta: Mapping[str, Any], *, whole: bool =
         )
 
 
+def _settings_text(value: Any) -> str:
+    """A setting's attribute on the page: one number, or a swept setting's values."""
+    if isinstance(value, list | tuple):
+        return "swept: " + ", ".join(f"{float(v):g}" for v in value)
+    return f"{float(value):g}"
+
+
 def write_report(directory: str | Path) -> Path:
     """Write the heatmaps and ``index.html`` of the sweep in ``directory``; returns the page."""
     directory = Path(directory)
@@ -391,7 +430,7 @@ def write_report(directory: str | Path) -> Path:
     if not store.exists():
         raise ReportError(f"{str(directory)!r} holds no sweep (no results.zarr)")
     try:
-        ds = xr.open_zarr(store, chunks=None).load()  # numpy arrays, no dask graph
+        ds = arrays.open_store(store)  # numpy arrays: no xarray, pandas or dask imported
         for key in ("experiment", "controller", "window", "config", "horizon", "tolerance"):
             if key not in ds.attrs:
                 raise KeyError(f"attribute {key!r} missing")
@@ -440,12 +479,20 @@ def write_report(directory: str | Path) -> Path:
         var, what = f"rms_{class_errors[0]}", f"RMS of {class_errors[0]}"
     else:
         var, what = "max_rms", f"max RMS of ({', '.join(class_errors)})"
-        ds["max_rms"] = ds[[f"rms_{e}" for e in class_errors]].to_array("error").max("error")
-    _heatmaps(ds, var, directory / "log10_rms.png", f"{who}: log10 {what} {over}", labels=labels)
+        first = ds[f"rms_{class_errors[0]}"]
+        stacked = np.stack([ds[f"rms_{e}"].transpose(*first.dims).values for e in class_errors])
+        # NaN-skipping, as xarray's max: a point is NaN only where every error is
+        ds["max_rms"] = arrays.Var(first.dims, np.fmax.reduce(stacked, axis=0))
+    main = f"{who}: log10 {what} {over}"
+    _heatmaps(ds, var, directory / "log10_rms.png", main, labels=labels)
     per_error = [e for e in errors if len(errors) > 1]
     for e in per_error:
-        _heatmaps(ds, f"rms_{e}", directory / f"log10_rms_{e}.png",
-                  f"{who}: log10 RMS of {e} {over}", labels=labels)  # fmt: skip
+        title, path = f"{who}: log10 RMS of {e} {over}", directory / f"log10_rms_{e}.png"
+        if (f"rms_{e}", title) == (var, main):  # the same figure as log10_rms.png: a copy
+            with atomic_file(path) as tmp:
+                tmp.write_bytes((directory / "log10_rms.png").read_bytes())
+        else:
+            _heatmaps(ds, f"rms_{e}", path, title, labels=labels)
     contour_var, contour_label = boundary_var(ds)
     norm = "spectral radius" if contour_var == "rho_contractive" else "induced 2-norm"
     for v in extra:
@@ -488,6 +535,23 @@ def write_report(directory: str | Path) -> Path:
             f"{100 * ds.attrs['computed_fraction']:.1f} % of the points computed; the dots on "
             "the class map are the computed points.</p>"
         )
+    for dim in (d for d in ds.stability.dims if d in SETTING_AXES and ds.sizes[d] > 1):
+        key = SETTING_AXES[dim][0]
+        areas = _stable_area_figure(ds, directory / f"stable_area_{key}.png",
+                                    f"{who}: stable area against {dim}", dim)  # fmt: skip
+        rows_s = "".join(
+            f"<tr><td>{_fmt(v)}</td>"
+            + "".join(f"<td>{100 * a[i]:.1f} %</td>" for a in areas.values())
+            + "</tr>"
+            for i, v in enumerate(ds[dim].values)
+        )
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in areas)
+        atlas += (
+            f"<h2>Stable area against {html.escape(dim)}</h2><p>Each value of {dim} ran as a "
+            "part of its own (its own scan length), over the same horizon and window in "
+            f'seconds.</p><img src="stable_area_{key}.png" alt="stable area against {dim}">'
+            f"<table><tr><th>{html.escape(_dim_name(ds, dim))}</th>{head}</tr>{rows_s}</table>"
+        )
     classes, counts = np.unique(ds.stability.values, return_counts=True)
     rows = "".join(
         f"<tr><td>{html.escape(str(c))}</td><td>{n}</td></tr>"
@@ -503,7 +567,8 @@ pre{{background:#f4f4f4;padding:1em}}
 </style></head><body>
 <h1>{html.escape(who)}: sweep of {", ".join(html.escape(d) for d in ds.stability.dims)}</h1>
 <p>{int(np.prod(ds.stability.shape))} closed loops, horizon {ds.attrs["horizon"]:g} s,
-dt_cycle {ds.attrs["dt_cycle"]:g} s, metric window [{w[0]:g}, {w[1]:g}] s, converged means
+dt_cycle {_settings_text(ds.attrs["dt_cycle"])} s, metric window [{w[0]:g}, {
+        w[1]:g}] s, converged means
 {html.escape(what)} &le; {ds.attrs["tolerance"]:g} (the class is decided on
 {html.escape(", ".join(class_errors))} of the errors {html.escape(", ".join(errors))}).
 The dashed line is the measured contraction boundary, {html.escape(contour_label)}: inside it
@@ -543,8 +608,8 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
     among them), with the ``level`` contour of ``p`` (solid) and of its Wilson lower bound
     (dashed: ``p >= level`` with 95 % confidence)."""
     p = ds.p_converged
-    dims = list(p.dims)[:2]
-    rest = list(p.dims)[2:]
+    grid = [d for d in p.dims if d != CONTROLLER_DIM]  # the controller is always a facet
+    dims, rest = grid[:2], grid[2:] + [d for d in p.dims if d == CONTROLLER_DIM]
     facets = [dict(zip(rest, v, strict=True)) for v in product(*(p[d].values for d in rest))]
     rows, cols = _grid(len(facets))
     fig, axes = plotting.subplots(
@@ -565,7 +630,7 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
                     ax.contour(field, levels=[level], colors="white", linewidths=2.4)
                     ax.contour(field, levels=[level], colors="black", linewidths=1.1,
                                linestyles=style)  # fmt: skip
-        _axes_labels(ax, xs, ys, dims, sel, labels)
+        _axes_labels(ax, xs, ys, [_dim_name(ds, d) for d in dims], sel, labels)
     for ax in list(axes.flat)[len(facets) :]:
         ax.set_visible(False)
     fig.colorbar(image, ax=axes, shrink=0.8, label="p_converged")
@@ -599,9 +664,65 @@ def robust_area(ds, level: float) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(ns), np.asarray(share)
 
 
-def _robust_area_figure(ns, share, path: Path, title: str, level: float) -> None:
+def robust_areas(ds, level: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(n, {controller: share})``: :func:`robust_area` of each controller's plane (one entry
+    named by the store's ``controller`` attribute for a sweep of one)."""
+    if CONTROLLER_DIM not in ds.stability.dims:
+        ns, share = robust_area(ds, level)
+        return ns, {str(ds.attrs["controller"]): share}
+    out = {}
+    for c in ds[CONTROLLER_DIM].values:
+        ns, out[str(c)] = robust_area(ds.sel({CONTROLLER_DIM: c}), level)
+    return ns, out
+
+
+def _p_share(ds, level: float) -> dict[str, float]:
+    """``{controller: share of grid points with p_converged >= level}``."""
+    p = ds.p_converged
+    if CONTROLLER_DIM not in p.dims:
+        return {str(ds.attrs["controller"]): float((p.values >= level).mean())}
+    return {
+        str(c): float((p.sel({CONTROLLER_DIM: c}).values >= level).mean())
+        for c in p[CONTROLLER_DIM].values
+    }
+
+
+#: a grid of at most this many points (per controller) gets a table of its p_converged
+P_TABLE_POINTS = 16
+
+
+def _p_table(ds) -> str:
+    """An HTML table of ``p_converged`` with its Wilson interval at every grid point and
+    controller, for a small grid (:data:`P_TABLE_POINTS`); empty otherwise."""
+    p = ds.p_converged
+    grid = [d for d in p.dims if d != CONTROLLER_DIM]
+    names = list(p[CONTROLLER_DIM].values) if CONTROLLER_DIM in p.dims else [None]
+    points = list(product(*(p[d].values for d in grid)))
+    if len(points) > P_TABLE_POINTS:
+        return ""
+    head = "".join(f"<th>{html.escape(d)}</th>" for d in grid)
+    head += "".join(
+        f"<th>{html.escape(str(ds.attrs['controller'] if c is None else c))}</th>" for c in names
+    )
+    rows = ""
+    for pt in points:
+        sel = dict(zip(grid, pt, strict=True))
+        cells = "".join(f"<td>{_fmt(v)}</td>" for v in pt)
+        for c in names:
+            one = sel if c is None else {**sel, CONTROLLER_DIM: c}
+            v, lo, hi = (float(ds[f"p_converged{x}"].sel(one)) for x in ("", "_lo", "_hi"))
+            cells += f"<td>{v:.3f} [{lo:.3f}, {hi:.3f}]</td>"
+        rows += f"<tr>{cells}</tr>"
+    return f"<h2>p_converged [95 % Wilson interval]</h2><table><tr>{head}</tr>{rows}</table>"
+
+
+def _robust_area_figure(ns, shares, path: Path, title: str, level: float) -> None:
     fig, ax = plotting.subplots(figsize=(6.0, 4.0), layout="constrained")
-    ax.semilogx(ns, 100 * share, marker="o", base=2)
+    for i, (name, share) in enumerate(shares.items()):  # shrinking markers: overlaps show
+        ax.semilogx(ns, 100 * share, marker="osD^v"[i % 5], ms=max(3.0, 9.0 - 2.0 * i),
+                    ls=("-", "--", ":", "-.")[i % 4], base=2, label=name)  # fmt: skip
+    if len(shares) > 1:
+        ax.legend(title="controller", fontsize=8)
     ax.set_xlabel("samples N (the first N of the stored draws)")
     ax.set_ylabel(f"share of grid points with p_converged >= {level:g} (%)")
     ax.set_ylim(-2, 102)
@@ -625,23 +746,43 @@ def _uncertainty_report(ds, directory: Path) -> Path:
     who = f"{ds.attrs['experiment']} {ds.attrs['controller']}"
     _probability_maps(
         ds, directory / "p_converged.png",
-        f"{who}: probability of convergence over {n} sampled plants", level, labels,
+        f"{who}: probability of convergence over {n} draws", level, labels,
     )  # fmt: skip
     area = ""
     if "stability" in ds and SAMPLE_DIM in ds.stability.dims:
-        ns, share = robust_area(ds, level)
+        ns, shares = robust_areas(ds, level)
         _robust_area_figure(
-            ns, share, directory / "robust_area.png",
+            ns, shares, directory / "robust_area.png",
             f"{who}: robust area (p_converged >= {level:g}) against N", level,
         )  # fmt: skip
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in shares)
         rows_a = "".join(
-            f"<tr><td>{k}</td><td>{100 * v:.1f} %</td></tr>" for k, v in zip(ns, share, strict=True)
+            f"<tr><td>{k}</td>"
+            + "".join(f"<td>{100 * s[i]:.1f} %</td>" for s in shares.values())
+            + "</tr>"
+            for i, k in enumerate(ns)
         )
         area = (
             '<h2>Robust area against N</h2><img src="robust_area.png" alt="robust area">'
-            f"<table><tr><th>N</th><th>share</th></tr>{rows_a}</table>"
+            f"<table><tr><th>N</th>{head}</tr>{rows_a}</table>"
         )
-    share = float((ds.p_converged.values >= level).mean())
+        if basin.has_basin(ds):
+            chosen = basin.basin_figure(
+                ds, directory / "basin.png",
+                f"{who}: basin of the sampled initial states ({n} samples)", CLASS_COLORS,
+                labels,
+            )  # fmt: skip
+            area += (
+                "<h2>Basin of the sampled initial states</h2><p>Every sample at its sampled "
+                f"{' and '.join(html.escape(p) for p in basin.basin_paths(ds)[:2])}, coloured "
+                f"by its class; {len(chosen)} facet(s): "
+                + ("every grid point" if basin.whole_grid(ds) else
+                   "the grid point of the largest p_converged")
+                + ' of each controller.</p><img src="basin.png" alt="basin">'
+            )  # fmt: skip
+    area = _p_table(ds) + area
+    shares_p = _p_share(ds, level)
+    share_text = "; ".join(f"{html.escape(c)}: {100 * v:.1f} %" for c, v in shares_p.items())
     draws = [c for c in ds.coords if c != SAMPLE_DIM and ds.coords[c].dims == (SAMPLE_DIM,)]
     rows_d = "".join(
         f"<tr><td>{html.escape(c)}</td>"
@@ -651,6 +792,7 @@ def _uncertainty_report(ds, directory: Path) -> Path:
     )
     config = json.dumps(json.loads(ds.attrs["config"]), indent=2)
     w = ds.attrs["window"]
+    n_points = int(ds.p_converged.size // max(1, ds.sizes.get(CONTROLLER_DIM, 1)))
     page = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{html.escape(who)} uncertainty sweep</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto}}
@@ -658,10 +800,11 @@ img{{max-width:100%}} td,th{{padding:2px 10px;text-align:left}}
 pre{{background:#f4f4f4;padding:1em}}
 </style></head><body>
 <h1>{html.escape(who)}: probability of convergence</h1>
-<p>{n} sampled plants (seed {ds.attrs.get("seed")}, the same draws at every grid point) at each
-of {int(ds.p_converged.size)} grid points, horizon {ds.attrs["horizon"]:g} s, window
+<p>{n} draws of the sampled parameters (seed {ds.attrs.get("seed")}, the same draws at every
+grid point and for every controller) at each of {n_points} grid points, horizon
+{ds.attrs["horizon"]:g} s, window
 [{w[0]:g}, {w[1]:g}] s, converged: class RMS &le; {ds.attrs["tolerance"]:g}.
-{100 * share:.1f} % of the grid points have p_converged &ge; {level:g}.</p>
+Share of the grid points with p_converged &ge; {level:g}: {share_text}.</p>
 <h2>p_converged</h2><img src="p_converged.png" alt="p_converged">
 {area}
 <h2>Sampled parameters</h2><table><tr><th>path</th><th>distribution</th><th>min</th>

@@ -3,7 +3,8 @@
 
 Parts: :mod:`.config` (the config), :mod:`.problem` (the objective), :mod:`.gradient`
 (forward or reverse mode), :mod:`.optimise` (the optimiser, multi-start, gradient cost),
-:mod:`.report` (``tuned.json``, figures, ``run.toml``).
+:mod:`.report` (``tuned.json``, figures, ``run.toml``), :mod:`.sampling` (``[uncertainty]``:
+the sampled plants of each step) and :mod:`.holdout` (the tuned controllers on held-out draws).
 
 Optax on any parameters of an experiment.
 
@@ -96,6 +97,12 @@ Config (TOML, ``sweeps/tune-*.toml``)::
     set = { "initial_state.x1" = 0.5 }
     [heuristic]                    # optional: the configuration to compare with
     "rfpt.zeta_schedule" = 0.0     # (objective_heuristic in tuned.json)
+    [uncertainty]                  # optional: robust tuning, J averaged over sampled plants
+    samples = 16                   # (:mod:`.sampling`, :mod:`.holdout`, docs/uncertainty.md)
+    seed = 1
+    resample = true
+    holdout = 256
+    "plant.beta2" = { relative = 0.3 }
 
 ``rfpt.A``-style short paths name the controller's own transform, as in sweeps.
 """
@@ -112,7 +119,7 @@ from pathlib import Path
 from typing import Any
 
 from rfpt_jax.outputs import atomic_directory, check_target, write_json
-from rfpt_jax.tune import report
+from rfpt_jax.tune import holdout, report
 from rfpt_jax.tune.config import OPTIMIZERS as OPTIMIZERS
 from rfpt_jax.tune.config import Objective as Objective
 from rfpt_jax.tune.config import ParamSpec as ParamSpec
@@ -143,9 +150,10 @@ def tune(
     warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Tune what ``config`` (a :class:`TuneConfig` or a config file) names and write
-    ``tuned.json``, ``loss.png``, ``tracking.png`` and ``run.toml`` into ``out`` (checked
-    before any work; replaced only if it holds an earlier tune, or with ``force``).  Returns
-    the content of ``tuned.json``.  ``log`` gets progress lines, ``warn`` stopped starts.
+    ``tuned.json``, ``loss.png``, ``tracking.png`` and ``run.toml`` (with ``[uncertainty]``
+    also ``holdout.json`` and ``holdout.png``, after the same tune without it) into ``out``
+    (checked before any work; replaced only if it holds an earlier tune, or with ``force``).
+    Returns the content of ``tuned.json``.  ``log`` gets progress lines, ``warn`` stopped starts.
 
     Shapes: each tuned parameter keeps its shape in the experiment's tree (a scalar, a ζ
     schedule ``(n,)``, a group of arrays); starts are stacked on a leading axis.
@@ -166,6 +174,13 @@ def tune(
         + (f", checkpoint {cfg.checkpoint or 'off'}" if cfg.gradient_mode == "reverse" else "")
     )
     problem = build_problem(cfg)
+    unc = cfg.uncertainty
+    if unc is not None:
+        say(
+            f"robust: the objective is the mean over {unc.samples} draws of "
+            f"{', '.join(unc.paths)} (seed {unc.seed}, "
+            + ("new draws every step)" if unc.resample else "the same draws every step)")
+        )
     result = optimise(problem, log=say)
     bad = [s for s, st in enumerate(result.status) if st != "finished"]
     if len(bad) == cfg.starts and all(result.stopped_at[s] == 0 for s in bad):
@@ -179,15 +194,31 @@ def tune(
             f"start {s} stopped at step {result.stopped_at[s]}: {result.status[s]} "
             "(reported in tuned.json)"
         )
-    cost = gradient_cost(problem)
+    cost = gradient_cost(problem, result=result)
+    detail = None
+    if unc is not None:
+        nominal = None
+        if unc.nominal:
+            say("nominal tune (the same config without [uncertainty]), to compare with:")
+            nproblem = build_problem(dataclasses.replace(cfg, uncertainty=None))
+            nominal = (nproblem, optimise(nproblem, log=say))
+        block, detail = holdout.compare(problem, result, nominal)
     summary = report.summarize(problem, result, cost, {"total": time.perf_counter() - t0})
+    if detail is not None:
+        summary["uncertainty"] = block
     best = start(result.best_theta, summary["best_start"])
     with atomic_directory(out, "tune", force=force, protect=protect) as tmp:
         write_json(Path(tmp) / "tuned.json", summary)
         (Path(tmp) / "run.toml").write_text(report.run_config(problem, best))
         report.write_figures(Path(tmp), problem, result, summary)
+        if detail is not None:
+            write_json(Path(tmp) / "holdout.json", detail)
+            report.write_holdout_figure(Path(tmp), problem, block, detail)
     for line in report.summary_lines(summary):
         say(line)
+    if detail is not None:
+        for line in holdout.summary_lines(block):
+            say(line)
     say(
         f"gradient ({cost['gradient_mode']} mode) {cost['gradient_s']:.3g} s = "
         f"{cost['gradient_over_forward']:.1f} x forward "

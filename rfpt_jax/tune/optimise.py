@@ -6,7 +6,7 @@ from __future__ import annotations
 import resource
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import jax
@@ -94,6 +94,11 @@ class TuneResult:
     #: per start, how many times its random point was redrawn (non-finite objective or
     #: gradient there); always 0 for the config's ``init`` and for points passed in
     redraws: list[int] | None = None
+    #: the compiled optimisation step and the arguments of its first call (the starts, their
+    #: optimiser state), which :func:`gradient_cost` times instead of compiling the gradient
+    #: a second time
+    step_program: Any = field(default=None, repr=False, compare=False)
+    step_args: tuple = field(default=(), repr=False, compare=False)
 
 
 def _finite_tree(tree) -> jax.Array:
@@ -113,6 +118,13 @@ def optimise(
     sensitivities that overflow where the loop is barely stable) has no descent direction to
     follow, and a start is there to sample the basins of the optimum.  A start still
     non-finite after that is stopped at step 0 and reported.
+
+    Under ``[uncertainty]`` step ``k`` averages over its own draws (:mod:`.sampling`); the
+    probe at the starts and the final evaluation use the draws of step 0.  With fixed draws
+    each start keeps the point of its lowest objective, as without; with ``resample`` the
+    objective of different steps is of different plants, so a low one may be a lucky draw:
+    each start keeps its last point whose objective and gradient were finite, and its
+    ``best_objective`` is re-evaluated there on the draws of step 0.
     """
     cfg = problem.config
     opt = make_optimizer(cfg)
@@ -123,11 +135,15 @@ def optimise(
     state = jax.vmap(opt.init)(theta)
     # each start's objective is divided by its value at the start, so that step sizes do not
     # depend on the error's units (Adam's eps = 1e-8 would otherwise swamp a J ~ 1e-10)
-    value_and_grad = jax.vmap(problem.value_and_grad)
+    value_and_grad = jax.vmap(problem.value_and_grad, in_axes=(0, 0, None))
+    unc = cfg.uncertainty
+    stream = None if unc is None else unc.training()
+    draws0 = None if stream is None else jnp.asarray(next(stream))
+    resampling = unc is not None and unc.resample
 
-    def step(theta, state, active, scale):
+    def step(theta, state, active, scale, draws):
 
-        value, grad = value_and_grad(theta, scale)
+        value, grad = value_and_grad(theta, scale, draws)
         value = value * scale
         ok = jnp.isfinite(value) & _finite_tree(grad)
         with jax.numpy_dtype_promotion("standard"):  # optax's int32 step counters
@@ -149,11 +165,11 @@ def optimise(
     # one program for everything: the first evaluation (scale 1) gives J at the starts, the
     # last one J at the final points (its update is discarded)
     with traced("tuning objective"):  # the user's plant and functions are traced here
-        step_c = jax.jit(step).lower(theta, state, active, unit).compile()
+        step_c = jax.jit(step).lower(theta, state, active, unit, draws0).compile()
     compile_s = time.perf_counter() - t0
 
     def probe(theta):
-        value, ok, _, _ = step_c(theta, state, active, unit)
+        value, ok, _, _ = step_c(theta, state, active, unit, draws0)
         return np.asarray(value), np.asarray(ok)
 
     j0, ok0 = probe(theta)
@@ -173,6 +189,7 @@ def optimise(
     state = jax.vmap(opt.init)(theta)
     theta_init = jax.tree.map(np.asarray, theta)
     scale = jnp.asarray(np.where(np.isfinite(j0) & (j0 > 0), j0, 1.0))
+    first_call = (theta, state, active, scale, draws0)  # the draws of step 0 under [uncertainty]
 
     history = np.full((cfg.steps + 1, n), np.nan)
     best_obj = np.full(n, np.inf)
@@ -181,13 +198,20 @@ def optimise(
     stopped: list[int | None] = [None] * n
     t_steps = 0.0
     for k in range(cfg.steps):
+        draws = draws0 if stream is None or k == 0 else jnp.asarray(next(stream))
         t1 = time.perf_counter()
-        value, ok, new_theta, state = jax.block_until_ready(step_c(theta, state, active, scale))
+        value, ok, new_theta, state = jax.block_until_ready(
+            step_c(theta, state, active, scale, draws)
+        )
         t_steps += time.perf_counter() - t1
         value, ok = np.asarray(value), np.asarray(ok)
         history[k] = np.where(np.asarray(active), value, np.nan)
-        # a finite objective counts even where its gradient is not (the start stops there)
-        improved = np.asarray(active) & np.isfinite(value) & (value < best_obj)
+        # a finite objective counts even where its gradient is not (the start stops there);
+        # resampling: the last point with a finite objective and gradient (the iterate)
+        if resampling:
+            improved = np.asarray(active) & ok
+        else:
+            improved = np.asarray(active) & np.isfinite(value) & (value < best_obj)
         best_obj = np.where(improved, value, best_obj)
         best_theta = _where_rows(improved, theta, best_theta)
         for s in range(n):
@@ -200,11 +224,17 @@ def optimise(
             log(f"step {k:4d}: objective " + " ".join(f"{v:.4e}" for v in history[k]))
         if not bool(np.any(np.asarray(active))):
             break
-    final = np.asarray(step_c(theta, state, active, scale)[0])
+    final = np.asarray(step_c(theta, state, active, scale, draws0)[0])
     history[cfg.steps] = np.where(np.asarray(active), final, np.nan)
-    fin = np.asarray(active) & np.isfinite(final) & (final < best_obj)
-    best_obj = np.where(fin, final, best_obj)
-    best_theta = _where_rows(fin, theta, best_theta)
+    if resampling:  # the final iterate where finite, each start's J on the draws of step 0
+        fin = np.asarray(active) & np.isfinite(final)
+        best_theta = _where_rows(fin, theta, best_theta)
+        best_obj = probe(jax.tree.map(jnp.asarray, best_theta))[0]
+        best_obj = np.where(np.isfinite(best_obj), best_obj, np.inf)
+    else:
+        fin = np.asarray(active) & np.isfinite(final) & (final < best_obj)
+        best_obj = np.where(fin, final, best_obj)
+        best_theta = _where_rows(fin, theta, best_theta)
     status = ["finished" if s == "running" else s for s in status]
     steps_run = max(1, int(np.sum(np.any(np.isfinite(history[:-1]), axis=1))))
     return TuneResult(
@@ -218,6 +248,8 @@ def optimise(
         step_s=t_steps / steps_run,
         compile_s=compile_s,
         redraws=redraws,
+        step_program=step_c,
+        step_args=first_call,
     )
 
 
@@ -238,24 +270,39 @@ def start(theta: Mapping[str, Any], s: int) -> dict[str, Any]:
 # ------------------------------------------------------------------------------ cost
 
 
-def gradient_cost(problem: Problem, repeats: int = 3) -> dict[str, Any]:
+def gradient_cost(
+    problem: Problem, repeats: int = 3, result: TuneResult | None = None
+) -> dict[str, Any]:
     """Wall time of one gradient (value and gradient, in the problem's mode) relative to one
     forward run of the objective (the plain loop: no checkpointing, no custom VJP), and XLA's
-    temporary memory of each (one start, all scenarios), with the checkpoint segment used."""
-    theta = problem.theta0
-    fwd = jax.jit(problem.forward_objective).lower(theta).compile()
-    grad = jax.jit(problem.value_and_grad).lower(theta, 1.0).compile()
+    temporary memory of each, with the checkpoint segment used.
+
+    Without ``result``: one start (``theta0``), all scenarios, each program compiled here.
+    With the ``result`` of :func:`optimise`: its own compiled step (value, gradient and
+    optimiser update of every start; the update is a few vector operations) against a forward
+    run of the same starts, so the tune compiles its gradient once (issue 26); times are per
+    start (``starts_timed``), temporary memory that of the whole programs (every start)."""
+    if result is None or result.step_program is None:
+        theta, n = problem.theta0, 1
+        fwd = jax.jit(problem.forward_objective).lower(theta).compile()
+        grad = jax.jit(problem.value_and_grad).lower(theta, 1.0).compile()
+        grad_args: tuple = (theta, 1.0)
+    else:
+        grad, grad_args = result.step_program, result.step_args
+        theta = grad_args[0]
+        n = jax.tree.leaves(theta)[0].shape[0]
+        fwd = jax.jit(jax.vmap(problem.forward_objective)).lower(theta).compile()
 
     def best(f, *args):
-        jax.block_until_ready(f(theta, *args))
+        jax.block_until_ready(f(*args))
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            jax.block_until_ready(f(theta, *args))
+            jax.block_until_ready(f(*args))
             times.append(time.perf_counter() - t0)
-        return min(times)
+        return min(times) / n
 
-    tf, tg = best(fwd), best(grad, 1.0)
+    tf, tg = best(fwd, theta), best(grad, *grad_args)
     return {
         "gradient_mode": problem.gradient,
         "forward_s": tf,
@@ -263,6 +310,7 @@ def gradient_cost(problem: Problem, repeats: int = 3) -> dict[str, Any]:
         "gradient_over_forward": tg / tf,
         "forward_temp_bytes": _temp_bytes(fwd),
         "gradient_temp_bytes": _temp_bytes(grad),
+        "starts_timed": n,
         "checkpoint_cycles": problem.config.checkpoint if problem.gradient == "reverse" else 0,
         "n_cycles": problem.config.n_cycles,
         "n_params": problem.config.n_params,
