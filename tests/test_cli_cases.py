@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from rfpt_jax import cli
+from rfpt_jax.experiments.registry import get
 
 PNG = b"\x89PNG\r\n\x1a\n"
 SHORT = ["--horizon", "0.5", "--set", "sim.window_start=0"]
@@ -47,7 +48,11 @@ def test_summary_has_cases(chua_run):
         != s["controllers"]["C1"]["cases"]["Lambda=2"]["rms_e_vC2"]
     )
     assert s["params"]["kinematic"]["Lambda"] == 2.0  # the base parameters
-    assert len(s["claims"]) == 4
+    # every declared claim of the experiment (4 of ch. 5.3's text, then Figs. 5.5-5.6's
+    # "reduced considerably", which states two things), each evaluated once, in order
+    declared = [c.quote for c in get("ch5-chua").claims]
+    assert len(declared) == 6
+    assert [c["quote"] for c in s["claims"]] == declared
 
 
 def test_figures_and_trajectories(chua_run):
