@@ -253,6 +253,31 @@ def stable_area(ds, dim: str = MISMATCH) -> dict[str, np.ndarray]:
     return {str(ds.attrs["controller"]): np.asarray(share.values, dtype=float)}
 
 
+def _stable_area_section(
+    ds, directory: Path, who: str, dim: str, what: str, name: str, column: str,
+    note: str = "", alt: str | None = None,
+) -> str:  # fmt: skip
+    """The converged share against ``dim`` as ``DIR/name.png`` (:func:`_stable_area_figure`)
+    and the page's section: a heading, ``note``, the figure and a table of the share per value
+    of ``dim`` (rows) and controller (columns)."""
+    areas = _stable_area_figure(
+        ds, directory / f"{name}.png", f"{who}: stable area against {what}", dim
+    )
+    rows = "".join(
+        f"<tr><td>{_fmt(v)}</td>"
+        + "".join(f"<td>{100 * a[i]:.1f} %</td>" for a in areas.values())
+        + "</tr>"
+        for i, v in enumerate(ds[dim].values)
+    )
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in areas)
+    alt = f"stable area against {what}" if alt is None else alt
+    return (
+        f"<h2>Stable area against {html.escape(what)}</h2>{note}"
+        f'<img src="{name}.png" alt="{alt}">'
+        f"<table><tr><th>{html.escape(column)}</th>{head}</tr>{rows}</table>"
+    )
+
+
 def _stable_area_figure(ds, path: Path, title: str, dim: str = MISMATCH) -> dict[str, np.ndarray]:
     """The converged share against ``dim`` (:func:`stable_area`), one curve per controller;
     a setting axis (``sim.dt_cycle``) on a log scale when its values span a decade."""
@@ -499,20 +524,15 @@ def write_report(directory: str | Path) -> Path:
         _heatmaps(ds, v, directory / f"{v}.png", f"{who}: {v}", log=False, labels=labels)
     atlas = ""
     if MISMATCH in ds.stability.dims and ds.stability.ndim >= 3:
-        areas = _stable_area_figure(
-            ds, directory / "stable_area.png", f"{who}: stable area against model mismatch"
-        )
-        rows_a = "".join(
-            f"<tr><td>{_fmt(float(m))}</td>"
-            + "".join(f"<td>{100 * a[i]:.1f} %</td>" for a in areas.values())
-            + "</tr>"
-            for i, m in enumerate(ds[MISMATCH].values)
-        )
-        head = "".join(f"<th>{html.escape(c)}</th>" for c in areas)
-        atlas += (
-            '<h2>Stable area against model mismatch</h2><img src="stable_area.png" '
-            'alt="stable area"><table><tr><th>mismatch</th>'
-            f"{head}</tr>{rows_a}</table>"
+        atlas += _stable_area_section(
+            ds,
+            directory,
+            who,
+            MISMATCH,
+            "model mismatch",
+            "stable_area",
+            "mismatch",
+            alt="stable area",
         )
     if "theory" in ds.attrs:
         shares = json.loads(ds.attrs["theory"])
@@ -536,22 +556,14 @@ def write_report(directory: str | Path) -> Path:
             "the class map are the computed points.</p>"
         )
     for dim in (d for d in ds.stability.dims if d in SETTING_AXES and ds.sizes[d] > 1):
-        key = SETTING_AXES[dim][0]
-        areas = _stable_area_figure(ds, directory / f"stable_area_{key}.png",
-                                    f"{who}: stable area against {dim}", dim)  # fmt: skip
-        rows_s = "".join(
-            f"<tr><td>{_fmt(v)}</td>"
-            + "".join(f"<td>{100 * a[i]:.1f} %</td>" for a in areas.values())
-            + "</tr>"
-            for i, v in enumerate(ds[dim].values)
+        note = (
+            f"<p>Each value of {dim} ran as a part of its own (its own scan length), over the "
+            "same horizon and window in seconds.</p>"
         )
-        head = "".join(f"<th>{html.escape(c)}</th>" for c in areas)
-        atlas += (
-            f"<h2>Stable area against {html.escape(dim)}</h2><p>Each value of {dim} ran as a "
-            "part of its own (its own scan length), over the same horizon and window in "
-            f'seconds.</p><img src="stable_area_{key}.png" alt="stable area against {dim}">'
-            f"<table><tr><th>{html.escape(_dim_name(ds, dim))}</th>{head}</tr>{rows_s}</table>"
-        )
+        atlas += _stable_area_section(
+            ds, directory, who, dim, dim, f"stable_area_{SETTING_AXES[dim][0]}",
+            _dim_name(ds, dim), note=note,
+        )  # fmt: skip
     classes, counts = np.unique(ds.stability.values, return_counts=True)
     rows = "".join(
         f"<tr><td>{html.escape(str(c))}</td><td>{n}</td></tr>"
