@@ -68,3 +68,25 @@ def classify(
     out[np.nan_to_num(gap, nan=np.inf) < gap_tol] = "false_fixed_point"
     out[np.asarray(diverged, dtype=bool) | np.asarray(solver_failed, dtype=bool)] = "diverged"
     return out
+
+
+def classify_metrics(
+    m, rms: ArrayLike, error_names: Sequence[str], decided_on: Sequence[str], *,
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> np.ndarray:  # fmt: skip
+    """Class per point of a batch of loop metrics on the host (a :class:`rfpt_jax.loop.Metrics`
+    of numpy arrays, shape ``(*batch,)`` per field) with window RMS ``rms`` (``(*batch,
+    n_errors)``, :func:`rfpt_jax.loop.window_rms`): :func:`classify` on the largest RMS of the
+    errors ``decided_on`` (:func:`class_rms`), the chattering share of the window's cycles, a
+    solver failure as divergence.  The one rule of a sweep's points and a tune's held-out draws."""
+    count = np.asarray(m.count)
+    chatter = np.where(count > 0, np.asarray(m.chatter) / np.maximum(count, 1), np.nan)
+    names = list(error_names)
+    return classify(
+        class_rms(rms, [names.index(e) for e in decided_on]),
+        m.diverged,
+        np.asarray(m.solver_failures) > 0,
+        m.gap_final,
+        chatter,
+        tolerance=tolerance,
+    )

@@ -15,7 +15,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from rfpt_jax.experiments.base import run_loop
 from rfpt_jax.loop import window_rms
 from rfpt_jax.params import as_arrays, replace_leaf
-from rfpt_jax.stability import class_rms, classify
+from rfpt_jax.stability import classify_metrics
 from rfpt_jax.sweep.config import MISMATCH, SweepConfig
 from rfpt_jax.sweep.mismatch import apply_mismatch
 from rfpt_jax.sweep.theory import linearized
@@ -160,14 +160,7 @@ def metrics_to_arrays(
     if "theory_max_abs_dG" in out:
         out["theory_contractive"] = np.nan_to_num(out["theory_max_abs_dG"], nan=np.inf) < 1.0
     chosen = cfg.class_errors or tuple(error_names)
-    out["stability"] = classify(
-        class_rms(rms, [list(error_names).index(e) for e in chosen]),
-        out["diverged"],
-        out["solver_failed"],
-        out["gap_final"],
-        out["chatter_fraction"],
-        tolerance=cfg.tolerance,
-    )
+    out["stability"] = classify_metrics(m, rms, error_names, chosen, tolerance=cfg.tolerance)
     return out
 
 

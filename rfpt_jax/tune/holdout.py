@@ -23,12 +23,13 @@ import numpy as np
 from rfpt_jax.experiments.base import run_loop
 from rfpt_jax.loop import window_rms
 from rfpt_jax.params import as_arrays, replace_leaf
-from rfpt_jax.stability import CLASSES, class_rms, classify
+from rfpt_jax.stability import CLASSES, classify_metrics
 from rfpt_jax.tune.optimise import TuneResult, start
 from rfpt_jax.tune.problem import Problem
 from rfpt_jax.uncertainty import QUANTILES, wilson
 
-#: what a held-out run accumulates besides the base metrics (what :func:`classify` reads)
+#: what a held-out run accumulates besides the base metrics (what
+#: :func:`rfpt_jax.stability.classify_metrics` reads)
 METRICS = frozenset({"gap_final", "chatter"})
 
 
@@ -62,16 +63,8 @@ def _classes(m, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     exp = problem.config.run.experiment
     m = type(m)(*(np.asarray(v) for v in m))
     rms = window_rms(m.sum_sq, m.count, m.diverged, xp=np)
-    has = m.count > 0
-    chatter = np.where(has, m.chatter / np.maximum(m.count, 1), np.nan)
-    names = list(exp.error_names)
-    cls = classify(
-        class_rms(rms, [names.index(e) for e in exp.classified_on]),
-        m.diverged,
-        m.solver_failures > 0,
-        m.gap_final,
-        chatter,
-        tolerance=problem.config.uncertainty.tolerance,
+    cls = classify_metrics(
+        m, rms, exp.error_names, exp.classified_on, tolerance=problem.config.uncertainty.tolerance
     )
     return cls, rms
 
