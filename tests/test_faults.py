@@ -456,7 +456,7 @@ def test_rerun_of_a_complete_sweep_keeps_its_timings(reference, tmp_path):
     "where,patch",
     [
         # setup: after sweep.json, before the store is in place
-        ("setup", "store._template = kill"),
+        ("setup", "store.arrays.zarr.consolidate_metadata = kill"),
         # compute: the second block's simulation
         (
             "compute",

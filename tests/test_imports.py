@@ -77,6 +77,20 @@ def test_report_imports_no_jax(tmp_path):
     assert _loaded(mods, ("xarray", "pandas", "dask", "matplotlib.pyplot")) == []
 
 
+def test_a_plain_sweep_imports_no_xarray_pandas_or_dask(tmp_path):
+    """The store's layout is created with zarr (:func:`rfpt_jax.sweep.arrays.create_store`);
+    xarray is the reduction's and the atlas's, which a plain sweep never loads."""
+    (tmp_path / "s.toml").write_text(
+        'experiment = "ch6-duffing"\ncontroller = "C6"\nhorizon = 0.05\nwindow = [0.0, 0.05]\n'
+        '[grid]\n"rfpt.A" = { values = [1e-3, 1e-2] }\n'
+    )
+    mods = _modules_after(_cli("sweep", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")))
+    assert (tmp_path / "o" / "results.zarr").is_dir()
+    assert _loaded(mods, ("xarray", "pandas", "dask", "optax", "rfpt_jax.tune")) == []
+    assert _loaded(mods, ("rfpt_jax.sweep.atlas", "rfpt_jax.sweep.reduction")) == []
+    assert "jax" in mods and "zarr" in mods
+
+
 def test_run_imports_no_sweep_or_tune(tmp_path):
     out = tmp_path / "run"
     argv = ("run", "ch6-duffing", "--horizon", "0.02", "--set", "sim.window_start=0",

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from rfpt_jax import cli
+from rfpt_jax import cli, sweep
 from rfpt_jax.experiments import ENTRY_POINT_GROUP, base, get, registry
 from rfpt_jax.experiments.ledger import run_ledger
 from rfpt_jax.sweep import atlas, load_config
@@ -346,10 +346,10 @@ def test_a_refined_sweep_too_large_to_assemble_is_refused_first(tmp_path, capsys
 def test_the_assembly_estimate_bounds_the_measured_peak(tmp_path):
     # 257 x 257 points, 4 computed (the corners agree, nothing is split: as the case)
     cfg = load_config(_refined(tmp_path, 2, 8, a=-3.99, k=-0.99e4))
-    atlas.run_sweep(cfg, tmp_path / "o", chunk=4)
+    sweep.run_sweep(cfg, tmp_path / "o", chunk=4)
     tracemalloc.start()  # the rerun verifies the levels and assembles, computing nothing
     try:
-        atlas.run_sweep(cfg, tmp_path / "o", chunk=4)
+        sweep.run_sweep(cfg, tmp_path / "o", chunk=4)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -373,7 +373,7 @@ window = [0.01, 0.02]
 
 def test_plain_theory_sweep_stores_the_band_shares(tmp_path):
     (tmp_path / "t.toml").write_text(SWEEP.replace("[grid]", "theory = true\n[grid]"))
-    plan = atlas.run_sweep(load_config(tmp_path / "t.toml"), tmp_path / "o", chunk=4)
+    plan = sweep.run_sweep(load_config(tmp_path / "t.toml"), tmp_path / "o", chunk=4)
     ds = xr.open_zarr(plan.store).load()
     shares = json.loads(ds.attrs["theory"])["C6"]
     conv = ds.stability.values == "converged"

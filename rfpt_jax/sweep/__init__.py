@@ -13,7 +13,8 @@
 * the stability atlas (issue #16): :mod:`.atlas` (several controllers and refinement levels as
   parts of one sweep), :mod:`.refine` (which points each level computes), :mod:`.mismatch`
   (model error as an axis), :mod:`.theory` (the contraction band of ch. 4.2);
-* parameter uncertainty (issue #27): :mod:`.uncertainty` (the draws and the reduction),
+* parameter uncertainty (issue #27): :mod:`.uncertainty` (the section and its draws),
+  :mod:`.reduction` (the per-sample store reduced over its samples, the one xarray user),
   :mod:`.basin` (the basin picture of sampled initial states, no JAX);
 * :mod:`.dims`: the names of the store's special dimensions.
 
@@ -28,11 +29,11 @@ from rfpt_jax import lazy
 __getattr__, __dir__, __all__ = lazy.attach(
     __name__,
     {
-        "AtlasPlan": "rfpt_jax.sweep.atlas",
-        "class_counts": "rfpt_jax.sweep.atlas",
-        "read_attrs": "rfpt_jax.sweep.atlas",
-        "run_sweep": "rfpt_jax.sweep.atlas",
-        "run_sweep_dask": "rfpt_jax.sweep.atlas",
+        "AtlasPlan": "rfpt_jax.sweep.store",
+        "class_counts": "rfpt_jax.sweep.store",
+        "read_attrs": "rfpt_jax.sweep.store",
+        "run_sweep": "rfpt_jax.sweep.run",
+        "run_sweep_dask": "rfpt_jax.sweep.scaleout",
         "MAX_POINTS": "rfpt_jax.sweep.config",
         "Axis": "rfpt_jax.sweep.config",
         "SweepConfig": "rfpt_jax.sweep.config",
@@ -65,6 +66,7 @@ __getattr__, __dir__, __all__ = lazy.attach(
         "identity",
         "markers",
         "mismatch",
+        "reduction",
         "refine",
         "report",
         "run",

@@ -1,6 +1,10 @@
-"""A sweep store read straight into numpy arrays with their dimension names: the part of
-xarray's ``Dataset`` that ``rfpt report`` uses, without importing xarray, pandas or dask
-(issue 26: those three cost about a second of a report that draws four heatmaps).
+"""A sweep store in xarray's zarr conventions, created and read without xarray, pandas or
+dask (issue 26: those three cost about a second of a report that draws four heatmaps, and
+1.4 s of CPU of a sweep that only creates its store's layout).
+
+:func:`create_store` writes an empty store's layout (coordinates, fill-valued variables,
+attributes) as ``Dataset.to_zarr(compute=False)`` writes it from lazy arrays;
+``tests/test_sweep_arrays.py`` compares its metadata and files with xarray's.
 
 :func:`open_store` reads every array of a zarr (format 2) store written by xarray: the
 dimension names from ``_ARRAY_DIMENSIONS``, the non-dimension coordinates from the
@@ -179,6 +183,50 @@ def _decode(array: Any) -> np.ndarray:
         return values
     mask = values == fill
     return np.where(mask, np.nan, values) if mask.any() else values
+
+
+#: an array of :func:`create_store`: ``(dims, values)`` or ``(dims, values, attrs)``
+Spec = tuple[Any, ...]
+
+
+def create_store(
+    path: str | Path,
+    coords: Mapping[str, Spec],
+    variables: Mapping[str, tuple[Sequence[str], np.dtype, Any]],
+    chunks: Sequence[int],
+    attrs: Mapping[str, Any],
+) -> None:
+    """Create the zarr (format 2, consolidated) store ``path`` as xarray writes a dataset of
+    lazy fill-valued variables with ``compute=False``: each coordinate ``name: (dims, values[,
+    attrs])`` stored whole in one chunk; each variable ``name: (dims, dtype, fill)`` of the
+    coordinates' shape in ``chunks``, with no chunk written (every element reads as its fill
+    value: NaN for floats, ``False``/``""`` where the fill is ``None``); a variable names the
+    non-dimension coordinates on its dimensions in ``coordinates``; ``attrs`` are the group's.
+
+    Shapes: a coordinate's ``values`` has one length per name in its ``dims``; every
+    variable's dims are dimension coordinates, and ``len(chunks) == len(dims)``."""
+    group = zarr.open_group(str(path), mode="w", zarr_format=2)
+    sizes: dict[str, int] = {}
+    aux: list[tuple[str, tuple[str, ...]]] = []  # non-dimension coordinates, in order
+    for name, (dims, values, *rest) in coords.items():
+        values = np.asarray(values)
+        dims = (dims,) if isinstance(dims, str) else tuple(dims)
+        sizes.update(zip(dims, values.shape, strict=True))
+        fill = np.nan if values.dtype.kind == "f" else None
+        a = group.create_array(name, shape=values.shape, chunks=values.shape or None,
+                               dtype=values.dtype, fill_value=fill)  # fmt: skip
+        a[...] = values
+        a.attrs.update({**(rest[0] if rest else {}), DIMS_ATTR: list(dims)})  # xarray's order
+        if dims != (name,):
+            aux.append((name, dims))
+    for name, (dims, dtype, fill) in variables.items():
+        shape = tuple(sizes[d] for d in dims)
+        a = group.create_array(name, shape=shape, chunks=tuple(chunks), dtype=dtype,
+                               fill_value=fill)  # fmt: skip
+        on = " ".join(c for c, cd in aux if set(cd) <= set(dims))
+        a.attrs.update({**({"coordinates": on} if on else {}), DIMS_ATTR: list(dims)})
+    group.attrs.update(dict(attrs))
+    zarr.consolidate_metadata(str(path))
 
 
 def open_store(store: str | Path) -> Frame:

@@ -30,7 +30,6 @@ import math
 import os
 import shutil
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -46,12 +45,13 @@ from rfpt_jax.sweep.config import (
     CONTROLLER_DIM,
     SweepConfig,
     SweepConfigError,
-    load_config,
     setting_value,
 )
-from rfpt_jax.sweep.dims import SETTING_AXES
+from rfpt_jax.sweep.dims import SAMPLE, SETTING_AXES
+from rfpt_jax.sweep.reduction import summarize
+from rfpt_jax.sweep.store import AtlasPlan
 from rfpt_jax.sweep.theory import band_shares
-from rfpt_jax.sweep.uncertainty import SAMPLE, summarize, wilson
+from rfpt_jax.sweep.uncertainty import wilson
 
 PARTS = "parts"
 LEVELS = "levels"
@@ -71,22 +71,8 @@ _CLASS_BYTES = 4 * 17
 Runner = Callable[[SweepConfig, store.SweepPlan], Any]
 
 
-@dataclass
-class AtlasPlan:
-    """The result of a composite sweep: ``store`` (``DIR/results.zarr``) and its class counts
-    (over the finest grid, filled points included)."""
-
-    cfg: SweepConfig
-    out: Path
-    counts: dict[str, int] = field(default_factory=dict)
-
-    @property
-    def store(self) -> Path:
-        return self.out / "results.zarr"
-
-
-def run_sweep(
-    cfg: SweepConfig | str | os.PathLike,
+def run_composite(
+    cfg: SweepConfig,
     out: str | os.PathLike,
     *,
     chunk: int = DEFAULTS["sweep.chunk"],
@@ -94,15 +80,9 @@ def run_sweep(
     progress: Callable[[int, int, float], None] | None = None,
     force: bool = False,
     log: Callable[[str], None] | None = None,
-) -> store.SweepPlan | AtlasPlan:
-    """:func:`rfpt_jax.sweep.run.run_sweep` for any config: a composite one (several
-    controllers, refinement) runs as parts and returns an :class:`AtlasPlan`."""
-    if not isinstance(cfg, SweepConfig):
-        cfg = load_config(cfg)
-    if not cfg.composite:
-        return run.run_sweep(
-            cfg, out, chunk=chunk, devices=devices, progress=progress, force=force, log=log
-        )
+) -> AtlasPlan:
+    """A composite config (several controllers, refinement, setting axes) as parts, run in
+    this process (:func:`rfpt_jax.sweep.run.run_sweep` hands it here)."""
     geometry.check_chunk(chunk, 1 if devices is None else len(devices))
     check_assembly(cfg)
     compiled: dict = {}  # levels of one block size compile once
@@ -116,7 +96,7 @@ def run_sweep(
         )
 
 
-def run_sweep_dask(
+def run_composite_dask(
     cfg: SweepConfig,
     out: str | os.PathLike,
     client,
@@ -126,12 +106,8 @@ def run_sweep_dask(
     force: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> store.SweepPlan | AtlasPlan:
-    """:func:`rfpt_jax.sweep.scaleout.run_sweep_dask` for any config (parts as in
-    :func:`run_sweep`, each level's blocks as Dask tasks)."""
-    if not cfg.composite:
-        return scaleout.run_sweep_dask(
-            cfg, out, client, chunk=chunk, progress=progress, force=force, log=log
-        )
+    """A composite config's parts (as in :func:`run_composite`) with each level's blocks as
+    Dask tasks (:func:`rfpt_jax.sweep.scaleout.run_sweep_dask` hands it here)."""
     geometry.check_chunk(chunk, 1)
     check_assembly(cfg)
     scaleout.check_reference(cfg)
@@ -427,17 +403,3 @@ def _discard_stale(directory: Path, digest: str, log: Callable[[str], None]) -> 
     if not same:
         log(f"{str(directory)!r} was derived from other data: recomputing that level")
         shutil.rmtree(directory)
-
-
-def class_counts(plan: store.SweepPlan | AtlasPlan) -> dict[str, int]:
-    """Points per class of a finished sweep, plain or composite."""
-    if isinstance(plan, AtlasPlan):
-        return dict(sorted(plan.counts.items()))
-    return store.class_counts(plan)
-
-
-def read_attrs(plan: store.SweepPlan | AtlasPlan) -> dict[str, Any]:
-    """The result store's attributes, plain or composite."""
-    if isinstance(plan, AtlasPlan):
-        return dict(store._open_group(plan.store).attrs)
-    return store.read_attrs(plan)

@@ -4,6 +4,9 @@ store without the sweep's engine."""
 
 #: the parameter path of the model-error axis (:mod:`rfpt_jax.sweep.mismatch`)
 MISMATCH = "mismatch"
+#: the dimension of an ``[uncertainty]`` sweep's draws (and of its index axis in the engine's
+#: grid)
+SAMPLE = "sample"
 #: the dimension of a sweep over several controllers
 CONTROLLER_DIM = "controller"
 #: the settings a sweep may take as grid axes (issue 27): each value changes the scan's shape,

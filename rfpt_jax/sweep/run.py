@@ -17,12 +17,20 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from rfpt_jax import sweep as package  # the atlas on first use (rfpt_jax.lazy)
 from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.config import DEFAULTS
 from rfpt_jax.sweep.config import SweepConfig, load_config
 from rfpt_jax.sweep.engine import batch_function, metrics_to_arrays
 from rfpt_jax.sweep.geometry import check_chunk, padded_size
-from rfpt_jax.sweep.store import SweepPlan, finalize, prepare, sweep_directory, write_block
+from rfpt_jax.sweep.store import (
+    AtlasPlan,
+    SweepPlan,
+    finalize,
+    prepare,
+    sweep_directory,
+    write_block,
+)
 from rfpt_jax.usercode import traced
 
 
@@ -44,8 +52,10 @@ def run_sweep(
     progress: Callable[[int, int, float], None] | None = None,
     force: bool = False,
     log: Callable[[str], None] | None = None,
-) -> SweepPlan:
-    """Run (or resume) a sweep in this process; returns the plan (``plan.store`` is the result).
+) -> SweepPlan | AtlasPlan:
+    """Run (or resume) a sweep in this process; returns the plan (``plan.store`` is the result):
+    a composite config (several controllers, refinement, setting axes) runs as parts
+    (:func:`rfpt_jax.sweep.atlas.run_composite`) and returns an :class:`AtlasPlan`.
 
     ``devices``: shard each batch over these (default: one device).  ``progress(done, total,
     seconds)`` is called after every block; ``log(line)`` gets warnings (blocks recomputed).
@@ -57,6 +67,10 @@ def run_sweep(
     """
     if not isinstance(cfg, SweepConfig):
         cfg = load_config(cfg)
+    if cfg.composite:  # parts (the atlas imports xarray, which a plain sweep does not need)
+        return package.atlas.run_composite(
+            cfg, out, chunk=chunk, devices=devices, progress=progress, force=force, log=log
+        )
     n_dev = 1 if devices is None else len(devices)
     check_chunk(chunk, n_dev)
     with sweep_directory(out, force=force):

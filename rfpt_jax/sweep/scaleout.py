@@ -18,12 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from rfpt_jax import sweep as package  # the atlas on first use (rfpt_jax.lazy)
 from rfpt_jax.sweep.config import SweepConfig, SweepConfigError, parse_config
 from rfpt_jax.sweep.engine import batch_function
 from rfpt_jax.sweep.geometry import blocks, check_chunk, padded_size
 from rfpt_jax.sweep.identity import differences
 from rfpt_jax.sweep.run import compute_block
-from rfpt_jax.sweep.store import SweepPlan, finalize, prepare, sweep_directory
+from rfpt_jax.sweep.store import AtlasPlan, SweepPlan, finalize, prepare, sweep_directory
 from rfpt_jax.usercode import traced
 
 _WORKER_FUNCTIONS: dict[tuple[str, int], Callable] = {}
@@ -86,13 +87,18 @@ def run_sweep_dask(
     progress: Callable[[int, int, float], None] | None = None,
     force: bool = False,
     log: Callable[[str], None] | None = None,
-) -> SweepPlan:
+) -> SweepPlan | AtlasPlan:
     """Run (or resume) a sweep with each block a task on a Dask ``distributed`` cluster.
 
     Every worker writes its own block's region of the shared zarr store (blocks are zarr
     chunks, so writes never overlap); the client only plans, waits and finalizes.  Workers
-    must see ``out`` (a shared filesystem).
+    must see ``out`` (a shared filesystem).  A composite config runs as parts
+    (:func:`rfpt_jax.sweep.atlas.run_composite_dask`) and returns an :class:`AtlasPlan`.
     """
+    if cfg.composite:
+        return package.atlas.run_composite_dask(
+            cfg, out, client, chunk=chunk, progress=progress, force=force, log=log
+        )
     check_chunk(chunk, 1)
     with sweep_directory(out, force=force):
         return _run_dask(cfg, prepare(cfg, out, chunk, log=log), client, progress)

@@ -7,7 +7,9 @@ its path as written in the config), the in-loop metrics as data variables, ``sta
 :mod:`rfpt_jax.stability`) as a string variable, and config, identity, versions, git revision
 and timings in ``attrs`` (``attrs["complete"]`` is true only when every block is in).  Under
 ``[uncertainty]`` the blocks fill ``DIR/samples.zarr`` (the grid, then ``sample``) and the
-complete sweep is reduced into ``DIR/results.zarr`` (:func:`write_summary`).
+complete sweep is reduced into ``DIR/results.zarr``
+(:func:`rfpt_jax.sweep.reduction.write_summary`, which is the one part of a sweep that imports
+xarray, on first use).
 """
 
 from __future__ import annotations
@@ -26,14 +28,14 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import dask.array as da
 import numpy as np
-import xarray as xr
 import zarr
 
+from rfpt_jax import sweep as package  # the reduction on first use (rfpt_jax.lazy)
 from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
+from rfpt_jax.sweep import arrays
 from rfpt_jax.sweep import identity as sweep_identity
 from rfpt_jax.sweep.config import SweepConfig, SweepConfigError
 from rfpt_jax.sweep.engine import block_columns
@@ -41,52 +43,53 @@ from rfpt_jax.sweep.geometry import block_id, block_shape, blocks
 from rfpt_jax.sweep.markers import MARKS as MARKS
 from rfpt_jax.sweep.markers import (
     SUMMARY_MARK,
-    check_store,
     is_bool_var,
     mark_path,
     read_block,
-    store_record,
     var_names,
     verify_block,
 )
 from rfpt_jax.sweep.markers import block_record as block_record
 from rfpt_jax.sweep.theory import store_band_shares
-from rfpt_jax.sweep.uncertainty import SAMPLE, summarize
+
+if TYPE_CHECKING:
+    import xarray as xr
+from rfpt_jax.sweep.dims import SAMPLE
 
 #: the dimension of a plan over a list of points (a refinement level)
 POINT_DIM = "point"
 
 
-def _template(cfg: SweepConfig, exp, block: Sequence[int], points: np.ndarray | None = None):
-    """The result's layout as lazy (dask) arrays: writing it stores the coordinates and the
-    metadata only, so setup memory does not grow with the grid (one lazy chunk a variable: the
-    zarr chunks are the blocks, given by the encoding); unwritten chunks read as the fill
-    values (NaN, False, "").  With ``points`` (flat grid indices) the layout is one ``point``
-    dimension with the indices as its ``index`` coordinate."""
+def _layout(
+    cfg: SweepConfig, exp, block: Sequence[int], points: np.ndarray | None = None
+) -> tuple[dict[str, tuple], dict[str, tuple]]:
+    """The result's layout for :func:`rfpt_jax.sweep.arrays.create_store`: its coordinates
+    and its variables (dims, dtype, fill), so setup writes the coordinates and the metadata
+    only and its memory does not grow with the grid (the zarr chunks are the blocks); unwritten
+    chunks read as the fill values (NaN, False, "").  With ``points`` (flat grid indices) the
+    layout is one ``point`` dimension with the indices as its ``index`` coordinate."""
 
     if points is None:
         dims = [a.name for a in cfg.axes]
-        shape = cfg.shape
-        coords = {a.name: (a.name, a.values, {"path": a.path or ""}) for a in cfg.axes}
+        coords: dict[str, tuple] = {
+            a.name: (a.name, a.values, {"path": a.path or ""}) for a in cfg.axes
+        }
         if cfg.uncertainty is not None:  # the draws, beside the sample index
             coords[SAMPLE] = (SAMPLE, np.arange(cfg.uncertainty.samples), {"path": SAMPLE})
             for j, path in enumerate(cfg.uncertainty.paths):
                 coords[path] = (SAMPLE, cfg.uncertainty.draws[:, j])
     else:
-        dims, shape = [POINT_DIM], (len(points),)
+        dims = [POINT_DIM]
         coords = {"index": (POINT_DIM, np.asarray(points, dtype=np.int64))}
-    data = {}
+    variables = {}
     for v in var_names(exp.error_names, exp.final_metric_names, theory=cfg.theory):
         if is_bool_var(v):
-            arr = da.zeros(shape, dtype=bool, chunks=-1)
+            variables[v] = (dims, np.dtype(bool), None)
         elif v == "stability":
-            arr = da.full(shape, "", dtype="<U17", chunks=-1)
+            variables[v] = (dims, np.dtype("<U17"), None)
         else:
-            arr = da.full(shape, np.nan, chunks=-1)
-        data[v] = (dims, arr)
-    ds = xr.Dataset(data, coords=coords)
-    encoding = {v: {"chunks": tuple(block)} for v in data}
-    return ds, encoding
+            variables[v] = (dims, np.dtype(float), np.nan)
+    return coords, variables
 
 
 def provenance() -> dict[str, Any]:
@@ -143,9 +146,14 @@ def write_store(ds: xr.Dataset, store: Path, **to_zarr: Any) -> None:
     so a reader never sees a half-written store (zarr format 2: fixed-width strings and
     consolidated metadata are part of its spec)."""
     _remove_store_temporaries(store)
-    tmp = store.parent / f"{store.name}.tmp-{os.getpid()}"
+    tmp = _temporary(store)
     ds.to_zarr(tmp, mode="w", consolidated=True, zarr_format=2, **to_zarr)
     os.replace(tmp, store)
+
+
+def _temporary(store: Path) -> Path:
+    """Where ``store`` is built before its one rename (:func:`_remove_store_temporaries`)."""
+    return store.parent / f"{store.name}.tmp-{os.getpid()}"
 
 
 #: the lock file inside a sweep's ``--out`` (its done-markers: :data:`MARKS`)
@@ -244,9 +252,27 @@ def _result_vars(cfg: SweepConfig) -> list[str]:
     return var_names(exp.error_names, exp.final_metric_names, theory=cfg.theory)
 
 
-def class_counts(plan: SweepPlan) -> dict[str, int]:
-    """Points per stability class of a finished sweep, summed from the block markers (which
-    were verified against the data), so a 10⁷-point result is never loaded to count it."""
+@dataclass
+class AtlasPlan:
+    """The result of a composite sweep (:mod:`rfpt_jax.sweep.atlas`): ``store``
+    (``DIR/results.zarr``) and its class counts (over the finest grid, filled points
+    included)."""
+
+    cfg: SweepConfig
+    out: Path
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def store(self) -> Path:
+        return self.out / "results.zarr"
+
+
+def class_counts(plan: SweepPlan | AtlasPlan) -> dict[str, int]:
+    """Points per stability class of a finished sweep, plain or composite: a plain one's
+    summed from the block markers (which were verified against the data), so a 10⁷-point
+    result is never loaded to count it."""
+    if isinstance(plan, AtlasPlan):
+        return dict(sorted(plan.counts.items()))
     total: dict[str, int] = {}
     for sl in plan.blocks:
         for c, n in json.loads(plan.mark(sl).read_text())["classes"].items():
@@ -357,10 +383,12 @@ def prepare(
             log(f"{str(plan.store)!r} is missing or unreadable: recomputing all blocks")
         _remove(plan.store)
         _remove(plan.marks)
-        exp = cfg.exp
-        ds, encoding = _template(cfg, exp, block, points)
-        ds.attrs.update({"complete": False, **store_attrs(cfg, cfg.controller)})
-        write_store(ds, plan.store, encoding=encoding, compute=False)
+        coords, variables = _layout(cfg, cfg.exp, block, points)
+        attrs = {"complete": False, **store_attrs(cfg, cfg.controller)}
+        _remove_store_temporaries(plan.store)
+        tmp = _temporary(plan.store)
+        arrays.create_store(tmp, coords, variables, block, attrs)
+        os.replace(tmp, plan.store)
     if not plan.marks.is_dir():
         if not fresh:  # the data may be there, but nothing vouches for it
             log(f"{str(plan.marks)!r} is missing: recomputing every block")
@@ -393,8 +421,9 @@ def plan_digest(cfg: SweepConfig, points: np.ndarray | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def read_attrs(plan: SweepPlan) -> dict[str, Any]:
-    """The result store's attributes (config, provenance, ``complete``, ``timings``)."""
+def read_attrs(plan: SweepPlan | AtlasPlan) -> dict[str, Any]:
+    """The result store's attributes (config, provenance, ``complete``, ``timings``), plain
+    or composite."""
     return dict(_open_group(plan.store).attrs)
 
 
@@ -435,34 +464,9 @@ def finalize(plan: SweepPlan, timings: Mapping[str, Any]) -> None:
         attrs["theory"] = json.dumps({plan.cfg.controller: shares})
     _set_attrs(plan, attrs)
     if plan.cfg.uncertainty is not None and plan.points is None:  # a level's: .atlas reduces
-        write_summary(plan, keep=not timings.get("points_computed", 0))
+        package.reduction.write_summary(plan, keep=not timings.get("points_computed", 0))
 
 
 def summary_mark(directory: Path) -> Path:
     """The done-marker of ``directory/results.zarr`` reduced from ``samples.zarr``."""
     return directory / SUMMARY_MARK
-
-
-def write_summary(plan: SweepPlan, *, keep: bool = False) -> None:
-    """``DIR/results.zarr`` of a complete ``[uncertainty]`` sweep: ``samples.zarr`` reduced
-    over ``sample`` (:func:`rfpt_jax.sweep.uncertainty.summarize`), with its attributes and
-    the ``[uncertainty]`` section; written through a temporary and one rename, then marked
-    done in ``DIR/results_done.json`` (:func:`rfpt_jax.sweep.markers.store_record`: every
-    array, the draws included).  ``keep``: a summary that matches its marker is kept (a
-    resume that computed nothing); one that does not is reduced again."""
-    mark = summary_mark(plan.out)
-    if keep and check_store(plan.result, mark) is None:
-        return
-    cfg = plan.cfg
-    samples = xr.open_zarr(plan.store).load()
-    ds = summarize(samples, cfg.uncertainty, cfg.exp.error_names)
-    ds.attrs.update(samples.attrs)
-    ds.attrs["samples"] = cfg.uncertainty.samples
-    ds.attrs["seed"] = cfg.uncertainty.seed
-    ds.attrs["level"] = cfg.uncertainty.level
-    ds.attrs["uncertainty"] = json.dumps(cfg.source["uncertainty"], default=str)
-    ds.attrs["sampled_paths"] = list(cfg.uncertainty.paths)  # the config's order
-    mark.unlink(missing_ok=True)  # never a marker beside a store it did not record
-    _remove(plan.result)  # a resumed sweep's earlier summary (os.replace keeps no directory)
-    write_store(ds, plan.result)
-    write_json(mark, store_record(_open_group(plan.result)))

@@ -18,21 +18,20 @@ are made once (common random numbers): sample ``j`` is the same plant at every g
 The engine runs them as one more axis of the grid, ``sample`` (last, values ``0 .. N-1``), so
 ``points x samples`` closed loops go through the same ``jit(vmap(simulate))`` blocks as a plain
 sweep's points; the per-sample store ``DIR/samples.zarr`` is what resume verifies, and
-:func:`summarize` reduces it over ``sample`` into ``DIR/results.zarr``.
+:func:`rfpt_jax.sweep.reduction.summarize` reduces it over ``sample`` into
+``DIR/results.zarr``.
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
 from rfpt_jax.config import ConfigError, number
-from rfpt_jax.stability import CLASSES
+from rfpt_jax.sweep.dims import SAMPLE as SAMPLE
 from rfpt_jax.uncertainty import KINDS as KINDS
 from rfpt_jax.uncertainty import MAX_SAMPLES as MAX_SAMPLES
 from rfpt_jax.uncertainty import QUANTILES as QUANTILES
@@ -40,8 +39,6 @@ from rfpt_jax.uncertainty import Z95 as Z95
 from rfpt_jax.uncertainty import Distribution, draw, generator, parse_section
 from rfpt_jax.uncertainty import wilson as wilson
 
-#: the name of the sample dimension (and of its index axis in the engine's grid)
-SAMPLE = "sample"
 #: the default ``level``: the probability of convergence a report contours
 DEFAULT_LEVEL = 0.95
 OPTIONS = ("samples", "seed", "keep_samples", "level")
@@ -88,47 +85,6 @@ def parse_uncertainty(
         raise error(f"uncertainty.level: expected a probability in (0, 1), got {level}")
     draws = draw(dists, samples, generator(seed), error)
     return Uncertainty(samples, seed, dists, draws, keep, level)
-
-
-# ------------------------------------------------------------------------------ results
-
-
-def summarize(samples: Any, unc: Uncertainty, error_names: Sequence[str]) -> Any:
-    """Reduce a per-sample result (an ``xarray.Dataset`` with a ``sample`` dimension) over
-    the samples: ``p_<class>`` for every class of :data:`rfpt_jax.stability.CLASSES` with its
-    95 % Wilson interval ``p_<class>_lo``/``_hi``, ``n_samples``, and for every error
-    ``rms_<e>_q05``/``_q50``/``_q95`` over the samples that did not diverge (NaN where all
-    did).  The draws are coordinates on ``sample``; with ``keep_samples`` the per-sample
-    variables are kept as they are (with the ``sample`` dimension)."""
-    n = samples.sizes[SAMPLE]
-    cls = samples["stability"]
-    grid_dims = [d for d in cls.dims if d != SAMPLE]
-    out = {}
-    for c in CLASSES:
-        k = (cls == c).sum(SAMPLE)
-        lo, hi = wilson(k.values, n)
-        out[f"p_{c}"] = (grid_dims, k.values / n)
-        out[f"p_{c}_lo"] = (grid_dims, lo)
-        out[f"p_{c}_hi"] = (grid_dims, hi)
-    axis = cls.dims.index(SAMPLE)
-    kept = ~(cls == "diverged").values
-    for e in error_names:
-        rms = np.where(kept, samples[f"rms_{e}"].values, np.nan)
-        with np.errstate(all="ignore"):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: every sample diverged
-                q = np.nanquantile(rms, QUANTILES, axis=axis)
-        for qv, arr in zip(QUANTILES, q, strict=True):
-            out[f"rms_{e}_q{round(qv * 100):02d}"] = (grid_dims, arr)
-    coords = {d: samples[d] for d in grid_dims}
-    coords[SAMPLE] = samples[SAMPLE]
-    for j, path in enumerate(unc.paths):
-        coords[path] = (SAMPLE, unc.draws[:, j], {"distribution": unc.distributions[j].describe()})
-    ds = xr.Dataset(out, coords=coords)
-    ds["n_samples"] = n
-    if unc.keep_samples:
-        ds = xr.merge([ds, samples.drop_vars(unc.paths, errors="ignore")])
-    return ds
 
 
 def sample_sets(ds: Any, j: int) -> list[str]:
