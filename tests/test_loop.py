@@ -385,8 +385,9 @@ def test_float64_in_any_import_order_and_guard_when_turned_off():
 def test_grad_through_save_true_equals_save_false():
     # save=True once used a fori_loop with traced bounds, which has no reverse mode
     saved, bare = run_fn("C6", 8, save_every=2), run_fn("C6", 8, save=False)
-    g_saved = jax.grad(lambda A: saved(with_g2(PARAMS, A=A)).metrics.sum_sq[0])(f64(1e-2))
-    g_bare = jax.grad(lambda A: bare(with_g2(PARAMS, A=A)).metrics.sum_sq[0])(f64(1e-2))
+    # jitted: the same reverse mode, one compile each instead of op-by-op scans (21 -> 13 s CPU)
+    g_saved = jax.jit(jax.grad(lambda A: saved(with_g2(PARAMS, A=A)).metrics.sum_sq[0]))(f64(1e-2))
+    g_bare = jax.jit(jax.grad(lambda A: bare(with_g2(PARAMS, A=A)).metrics.sum_sq[0]))(f64(1e-2))
     assert float(g_bare) != 0.0
     assert float(g_saved) == pytest.approx(float(g_bare), rel=1e-12)
 
