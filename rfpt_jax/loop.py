@@ -396,6 +396,7 @@ def simulate(
     split_state: bool = False,
     nan_safe_vjp: bool = True,
     split_window: bool = False,
+    carry_from_params: bool = False,
 ) -> SimResult:
     """Run the closed loop for ``n_cycles`` cycles of ``dt_cycle`` seconds.
 
@@ -451,6 +452,12 @@ def simulate(
     (:func:`_cycle_step`).  The forward computation is the same without it (bit for bit), and
     under ``vmap`` it costs ~0.15 s of tracing, so the sweep, which never differentiates,
     turns it off; a gradient through ``nan_safe_vjp=False`` may be NaN where a point diverges.
+    ``carry_from_params``: start every component of the loop's carry as if it were computed
+    from the traced parameters (:func:`_carry_from_params`: the same values, bit for bit), so
+    that ``vmap`` and ``jvp`` of the loop trace its body once per transformation instead of
+    once per round of their fixpoint (what the tune's gradient passes; ``docs/engine.md``,
+    issue 26).  Off by default: under a sweep's ``vmap`` a component that the fixpoint leaves
+    unbatched (a flag, an exogenous trajectory) would become one more per-point array.
     """
     require_x64()
     if n_cycles <= 0 or save_every <= 0 or n_cycles % save_every:
@@ -590,6 +597,8 @@ def simulate(
 
     xe0 = tuple(xs0[i] for i in exo_idx)
     carry0 = (xs0, xe0, c_state0, r_obs0, jnp.asarray(False), u_zero, jnp.asarray(0.0), metrics0)
+    if carry_from_params:
+        carry0 = _carry_from_params(carry0, params)
 
     if not save:
         body = lambda n, c: cycle(n, c)[0]  # noqa: E731
@@ -637,6 +646,34 @@ def simulate(
     carry, rec = jax.lax.scan(block, carry0, jnp.arange(n_cycles // save_every))
     traj = Trajectory(*rec)
     return SimResult(traj, fix(carry[-1]), frozen(carry[0], carry[1]))
+
+
+def _carry_from_params(carry: Any, params: Mapping[str, Any]) -> Any:
+    """``carry`` with every leaf ``c`` replaced by ``select(True, c, s)``, ``s`` the sum of the
+    traced floating-point leaves of ``params`` (cast to ``c``'s dtype): the value is ``c``, bit
+    for bit, but ``c`` now depends on everything the parameters depend on.
+
+    ``vmap`` and ``jvp`` of a ``scan``/``fori_loop`` decide which carry components are batched
+    (have a non-zero tangent) by a fixpoint: trace the body with the initial pattern, promote
+    every component whose output is batched (non-zero), and trace again until nothing changes,
+    nested loops once per round of the outer one.  The closed loop's initial state, metrics
+    and control do not depend on the tuned parameters, so each transformation of the tune's
+    ``vmap(starts) . vmap(tangents) . jvp . vmap(scenarios)`` needed two or three rounds; with
+    every component batched and differentiable from the start each needs one (the ch6 tune's
+    step traced in 0.85 s of CPU instead of 1.5 s; ``docs/engine.md``, issue 26).  A
+    component that is never batched (the ``started`` flag) is carried batched; unread tangents
+    are dropped by XLA.  Nothing changes without traced parameters."""
+    leaves = [
+        v
+        for v in jax.tree.leaves(params)
+        if isinstance(v, jax.core.Tracer) and jnp.issubdtype(v.dtype, jnp.inexact)
+    ]
+    if not leaves:
+        return carry
+    seed = leaves[0].sum()
+    for v in leaves[1:]:
+        seed = seed + v.sum()
+    return jax.tree.map(lambda c: _select(True, c, seed.astype(jnp.asarray(c).dtype)), carry)
 
 
 def _cycles_before_window(t0, dt_cycle, window, n_cycles: int) -> int:

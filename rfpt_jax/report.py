@@ -56,10 +56,19 @@ class Series:
 
 
 def tracking_errors(exp: Experiment, t: Any, states: Any, params: Mapping[str, Any]) -> np.ndarray:
-    """``exp.error_fn`` vmapped over saved times and states: shape ``(T, n_errors)``."""
+    """``exp.error_fn`` vmapped over saved times and states: shape ``(T, n_errors)``.  Jitted
+    once per experiment (one small program, not one XLA kernel per operation of ``error_fn``)."""
     p = as_arrays(params)
-    e = jax.vmap(exp.error_fn, in_axes=(0, 0, None))(jnp.asarray(t), jnp.asarray(states), p)
+    cached = _ERRORS.get(id(exp))
+    if cached is None or cached[0] is not exp:  # exp kept: its id stays unique
+        cached = (exp, jax.jit(jax.vmap(exp.error_fn, in_axes=(0, 0, None))))
+        _ERRORS[id(exp)] = cached
+    e = cached[1](jnp.asarray(t), jnp.asarray(states), p)
     return np.asarray(e).reshape(len(t), -1)
+
+
+#: the jitted :func:`tracking_errors` of each experiment (by id, with the experiment)
+_ERRORS: dict[int, tuple[Experiment, Any]] = {}
 
 
 def flatten_runs(exp: Experiment, runs: Mapping[str, Any]) -> dict[str, ControllerRun]:

@@ -33,7 +33,7 @@ from rfpt_jax.chatter import summarize
 from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.controllers import Controller
 from rfpt_jax.experiments.wording import parse_rule, rule_holds, thesis_rule
-from rfpt_jax.loop import FixedStep, SimResult, simulate
+from rfpt_jax.loop import FixedStep, SimResult, simulate, window_rms
 from rfpt_jax.params import as_arrays, set_path
 from rfpt_jax.plant import AbstractPlant
 from rfpt_jax.stability import DEFAULT_TOLERANCE, class_rms, classify
@@ -481,6 +481,7 @@ def run_loop(
     split_state: bool = False,
     nan_safe_vjp: bool = True,
     split_window: bool = False,
+    carry_from_params: bool = False,
 ) -> SimResult:
     """:func:`simulate` of ``controller`` on the experiment's plant, from its initial state,
     with its tracking errors and ``substeps`` fixed Tsit5 steps per cycle (traceable in ``p``:
@@ -502,6 +503,7 @@ def run_loop(
         split_state=split_state,
         nan_safe_vjp=nan_safe_vjp,
         split_window=split_window,
+        carry_from_params=carry_from_params,
     )
 
 
@@ -543,7 +545,9 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
     diverged = bool(m.diverged)
     count = int(m.count)
     out: dict[str, Any] = {}
-    rms, mx = np.asarray(m.rms), np.asarray(m.max_abs)
+    # on the host (numpy): the same numbers without an XLA kernel compiled per operation
+    rms = window_rms(np.asarray(m.sum_sq), np.asarray(m.count), np.asarray(m.diverged), xp=np)
+    mx = np.asarray(m.max_abs)
     for i, en in enumerate(exp.error_names):
         out[f"rms_{en}"] = float(rms[i]) if count or diverged else None
         out[f"max_abs_{en}"] = float(mx[i]) if count else None
@@ -576,7 +580,7 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
         t = np.asarray(tr.t)
         w0, w1 = settings.window
         sel = (t >= w0) & (t <= w1) & (t < float(m.diverged_at))
-        e_p = np.asarray(tr.r_d - tr.r_obs)[sel]
+        e_p = (np.asarray(tr.r_d) - np.asarray(tr.r_obs))[sel]
         out["rms_response_error"] = float(np.sqrt(np.mean(e_p**2))) if e_p.size else None
         if settings.save_every == 1:  # episodes need every cycle (see rfpt_jax.chatter)
             alive = t < float(m.diverged_at)

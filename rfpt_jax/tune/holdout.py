@@ -53,6 +53,7 @@ def _runner(problem: Problem):
             window=cfg.run.window,
             metrics=METRICS,
             nan_safe_vjp=False,
+            carry_from_params=True,  # vmap over the draws traces the loop's body once
         ).metrics
 
     return jax.jit(lambda p, draws: jax.vmap(lambda row: one(p, row))(draws))

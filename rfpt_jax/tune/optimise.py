@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.tune.config import TuneConfig
 from rfpt_jax.tune.problem import Problem
 from rfpt_jax.usercode import traced
@@ -47,7 +48,7 @@ def _draw(cfg: TuneConfig, theta0: Mapping[str, Any], k: int, rng, first: bool) 
                     rows.append(rng.uniform(zb[0], zb[1], size=z0.shape))
                 else:
                     rows.append(z0 + cfg.spread * rng.standard_normal(z0.shape))
-            return jnp.asarray(np.stack(rows))
+            return np.stack(rows)  # host arrays: no XLA kernel to compile for them
 
         out[p.name] = jax.tree.map(draw, theta0[p.name])
     return out
@@ -57,7 +58,13 @@ def _redraw(cfg: TuneConfig, theta0: Mapping[str, Any], theta: Any, rows: list[i
     """``theta`` (stacked) with the starts ``rows`` replaced by fresh random points."""
     fresh = _draw(cfg, theta0, len(rows), rng, first=False)
     idx = np.asarray(rows)
-    return jax.tree.map(lambda v, f: jnp.asarray(v).at[idx].set(f), dict(theta), fresh)
+
+    def put(v, f):
+        v = np.array(v)  # a copy, on the host
+        v[idx] = f
+        return v
+
+    return jax.tree.map(put, dict(theta), fresh)
 
 
 def make_optimizer(cfg: TuneConfig):
@@ -90,7 +97,8 @@ class TuneResult:
     status: list[str]
     stopped_at: list[int | None]
     step_s: float  # wall time of one optimisation step (value, gradient, update), all starts
-    compile_s: float
+    compile_s: float  # wall time of tracing, lowering and compiling the step (or loading it)
+    compile_cpu_s: float | None = None  # the same in CPU time of the process (steadier)
     #: per start, how many times its random point was redrawn (non-finite objective or
     #: gradient there); always 0 for the config's ``init`` and for points passed in
     redraws: list[int] | None = None
@@ -99,6 +107,8 @@ class TuneResult:
     #: a second time
     step_program: Any = field(default=None, repr=False, compare=False)
     step_args: tuple = field(default=(), repr=False, compare=False)
+    #: the compiled :attr:`Problem.evaluate` (and heuristic) programs, by :func:`evaluator`
+    programs: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
 
 def _finite_tree(tree) -> jax.Array:
@@ -132,7 +142,8 @@ def optimise(
     drawn = theta is None
     theta = initial_points(cfg, problem.theta0, rng) if theta is None else theta
     n = jax.tree.leaves(theta)[0].shape[0]
-    state = jax.vmap(opt.init)(theta)
+    init_state = jax.jit(jax.vmap(opt.init))  # one small program, not one per operation
+    state = init_state(theta)
     # each start's objective is divided by its value at the start, so that step sizes do not
     # depend on the error's units (Adam's eps = 1e-8 would otherwise swamp a J ~ 1e-10)
     value_and_grad = jax.vmap(problem.value_and_grad, in_axes=(0, 0, None))
@@ -160,13 +171,16 @@ def optimise(
         return value, ok, theta_out, state_out
 
     t0 = time.perf_counter()
-    active = jnp.ones((n,), dtype=bool)
-    unit = jnp.ones((n,))
+    active = np.ones((n,), dtype=bool)
+    unit = np.ones((n,))
     # one program for everything: the first evaluation (scale 1) gives J at the starts, the
     # last one J at the final points (its update is discarded)
-    with traced("tuning objective"):  # the user's plant and functions are traced here
+    c0 = time.process_time()
+    # the user's plant and functions are traced here; the collector paused, as in rfpt run
+    with traced("tuning objective"), gc_paused():
         step_c = jax.jit(step).lower(theta, state, active, unit, draws0).compile()
     compile_s = time.perf_counter() - t0
+    compile_cpu_s = time.process_time() - c0
 
     def probe(theta):
         value, ok, _, _ = step_c(theta, state, active, unit, draws0)
@@ -186,9 +200,9 @@ def optimise(
         for s in range(n):
             if redraws[s]:
                 log(f"start {s}: redrawn {redraws[s]} time(s) (non-finite objective or gradient)")
-    state = jax.vmap(opt.init)(theta)
+    state = init_state(theta)
     theta_init = jax.tree.map(np.asarray, theta)
-    scale = jnp.asarray(np.where(np.isfinite(j0) & (j0 > 0), j0, 1.0))
+    scale = np.where(np.isfinite(j0) & (j0 > 0), j0, 1.0)
     first_call = (theta, state, active, scale, draws0)  # the draws of step 0 under [uncertainty]
 
     history = np.full((cfg.steps + 1, n), np.nan)
@@ -218,7 +232,7 @@ def optimise(
             if status[s] == "running" and not ok[s]:
                 status[s] = "diverged" if not np.isfinite(value[s]) else "non-finite gradient"
                 stopped[s] = k
-        active = active & jnp.asarray(ok)
+        active = active & ok
         theta = new_theta
         if log is not None and (k % max(1, cfg.steps // 10) == 0 or k == cfg.steps - 1):
             log(f"step {k:4d}: objective " + " ".join(f"{v:.4e}" for v in history[k]))
@@ -247,6 +261,7 @@ def optimise(
         stopped_at=stopped,
         step_s=t_steps / steps_run,
         compile_s=compile_s,
+        compile_cpu_s=compile_cpu_s,
         redraws=redraws,
         step_program=step_c,
         step_args=first_call,
@@ -264,7 +279,46 @@ def _where_rows(mask: np.ndarray, new: Any, old: Any) -> Any:
 
 def start(theta: Mapping[str, Any], s: int) -> dict[str, Any]:
     """Start ``s`` of a stacked ``theta``."""
-    return jax.tree.map(lambda v: jnp.asarray(v)[s], dict(theta))
+    return jax.tree.map(lambda v: np.asarray(v)[s], dict(theta))
+
+
+# ------------------------------------------------------------------------- evaluation
+
+
+def evaluator(problem: Problem, result: TuneResult, heuristic: bool = False) -> Any:
+    """The compiled :attr:`Problem.evaluate` (``heuristic``: :attr:`Problem.heuristic_evaluate`)
+    for stacked points of the tune's shape (as many as its starts), compiled on first use and
+    kept in ``result.programs``: the forward run :func:`gradient_cost` times, and every ``J``
+    and RMS table the report gives, are this one program."""
+    key = "heuristic" if heuristic else "evaluate"
+    program = result.programs.get(key)
+    if program is None:
+        fn = problem.heuristic_evaluate if heuristic else problem.evaluate
+        if fn is None:
+            raise ValueError(f"this problem has no {key} program (it has [uncertainty])")
+        theta = dict(result.initial_theta)  # host arrays (stacked starts)
+        with traced("tuning objective"), gc_paused():
+            program = jax.jit(fn).lower(theta).compile()
+        result.programs[key] = program
+    return program
+
+
+def evaluate_points(
+    problem: Problem, result: TuneResult, points: list[Mapping[str, Any]], heuristic: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(J (k,), RMS (k, scenarios, errors))`` at ``k`` single points (unstacked ``theta``),
+    through :func:`evaluator`'s program, as many points per call as the tune has starts."""
+    program = evaluator(problem, result, heuristic)
+    n = jax.tree.leaves(dict(result.initial_theta))[0].shape[0]
+    js, rms = [], []
+    for i in range(0, len(points), n):
+        chunk = list(points[i : i + n])
+        rows = chunk + [chunk[0]] * (n - len(chunk))  # padded with a repeat, then dropped
+        stacked = jax.tree.map(lambda *v: np.stack([np.asarray(x) for x in v]), *rows)
+        j, r = program(stacked)
+        js.append(np.asarray(j)[: len(chunk)])
+        rms.append(np.asarray(r)[: len(chunk)])
+    return np.concatenate(js), np.concatenate(rms)
 
 
 # ------------------------------------------------------------------------------ cost
@@ -291,7 +345,10 @@ def gradient_cost(
         grad, grad_args = result.step_program, result.step_args
         theta = grad_args[0]
         n = jax.tree.leaves(theta)[0].shape[0]
-        fwd = jax.jit(jax.vmap(problem.forward_objective)).lower(theta).compile()
+        if problem.evaluate is not None:  # J and the RMS table: the report's program too
+            fwd = evaluator(problem, result)
+        else:
+            fwd = jax.jit(jax.vmap(problem.forward_objective)).lower(theta).compile()
 
     def best(f, *args):
         jax.block_until_ready(f(*args))

@@ -47,6 +47,13 @@ class Problem:
     sampled_objective: Callable[[Any, Any], jax.Array] | None = None
     #: the training draws of step 0, which ``objective`` (one argument) averages over
     draws0: np.ndarray | None = None
+    #: without ``[uncertainty]``: stacked ``theta`` (leading axis: points) ->
+    #: ``(J (points,), RMS (points, scenarios, errors))`` from one plain loop per point and
+    #: scenario, so that the tune's forward run, its RMS table and any ``J`` it reports are one
+    #: compiled program (:func:`rfpt_jax.tune.optimise.evaluator`)
+    evaluate: Callable[[Any], tuple[jax.Array, jax.Array]] | None = None
+    #: the same under the heuristic's overrides (``None`` without ``[heuristic]``)
+    heuristic_evaluate: Callable[[Any], tuple[jax.Array, jax.Array]] | None = None
 
     def value_and_grad(
         self, theta: Any, scale: Any = 1.0, draws: Any = None
@@ -124,7 +131,7 @@ def build_problem(cfg: TuneConfig) -> Problem:
 
     def stacked(extra):
         trees = [as_arrays(_scenario_tree(exp, base, sc, extra)) for sc in cfg.scenarios]
-        return jax.tree.map(lambda *a: jnp.stack(a), *trees)
+        return jax.tree.map(lambda *a: np.stack(a), *trees)  # host arrays: no kernel
 
     scen = stacked({})
     obj = cfg.objective
@@ -163,11 +170,16 @@ def build_problem(cfg: TuneConfig) -> Problem:
             checkpoint=cfg.checkpoint if reverse else 0,
             metrics=used,
             nan_safe_vjp=reverse,
+            # the loop's vmap/jvp rules then trace its body once each (rfpt_jax.loop)
+            carry_from_params=True,
         )
         return res.metrics
 
     def one(theta, p, differentiable=True):
-        m = metrics(theta, p, differentiable)
+        return window_objective(metrics(theta, p, differentiable))
+
+    def window_objective(m):
+        """``J`` of one scenario's (unbatched) window metrics."""
         n = jnp.maximum(m.count, 1).astype(float)
         j = sum(w * m.sum_sq[i] for i, w in zip(obj.errors, obj.weights, strict=True)) / n
         if obj.effort:
@@ -192,10 +204,17 @@ def build_problem(cfg: TuneConfig) -> Problem:
             m = jax.vmap(lambda p: metrics(theta, p, differentiable=False))(scen_tree)
             return jnp.where(m.diverged[:, None], jnp.inf, m.rms)
 
-        return objective, scenario_rms
+        def evaluate(theta):
+            # J and every tracking RMS per scenario from one plain loop per scenario (the
+            # objective at the nominal plant: only without [uncertainty])
+            m = jax.vmap(lambda p: metrics(theta, p, differentiable=False))(scen_tree)
+            j = jnp.mean(jax.vmap(window_objective)(m))
+            return j, jnp.where(m.diverged[:, None], jnp.inf, m.rms)
 
-    objective, rms = make(scen)
-    heur = (None, None) if cfg.heuristic is None else make(stacked(cfg.heuristic))
+        return objective, scenario_rms, evaluate
+
+    objective, rms, evaluate = make(scen)
+    heur = (None, None, None) if cfg.heuristic is None else make(stacked(cfg.heuristic))
     d0 = None if draws0 is None else jnp.asarray(draws0)
     heur_objective = None if heur[0] is None else lambda theta: heur[0](theta, False, d0)
     theta0 = {p.name: p.to_z(jax.tree.map(jnp.asarray, p.init)) for p in cfg.params}
@@ -211,4 +230,6 @@ def build_problem(cfg: TuneConfig) -> Problem:
         plain_objective=lambda theta: objective(theta, differentiable=False, draws=d0),
         sampled_objective=None if unc is None else lambda theta, d: objective(theta, draws=d),
         draws0=draws0,
+        evaluate=jax.vmap(evaluate) if unc is None else None,
+        heuristic_evaluate=None if unc is not None or heur[2] is None else jax.vmap(heur[2]),
     )

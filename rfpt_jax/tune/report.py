@@ -32,7 +32,7 @@ from rfpt_jax.experiments.base import Settings, simulate_controller
 from rfpt_jax.outputs import finite_or_none
 from rfpt_jax.params import get_node
 from rfpt_jax.report import tracking_errors
-from rfpt_jax.tune.optimise import TuneResult, start
+from rfpt_jax.tune.optimise import TuneResult, evaluate_points, start
 from rfpt_jax.tune.problem import Problem
 from rfpt_jax.tuning import scheduled_zeta
 
@@ -71,23 +71,32 @@ def summarize(
         }
         for p in cfg.params
     }
-    obj0 = objective_at(problem, result, theta0)
-    objh = None
-    if problem.heuristic_objective is not None:
-        objh = float(jax.jit(problem.heuristic_objective)(theta0))
+    names = [f"rms_{n}" for n in exp.error_names]
 
-    def rms_table(fn, theta):
-        r = np.asarray(jax.jit(fn)(theta))
-        names = [f"rms_{n}" for n in exp.error_names]
+    def rms_table(r):
         return {
             sc.name: {n: finite_or_none(float(v)) for n, v in zip(names, row, strict=True)}
-            for sc, row in zip(cfg.scenarios, r, strict=True)
+            for sc, row in zip(cfg.scenarios, np.asarray(r), strict=True)
         }
 
-    rms = {"initial": rms_table(problem.scenario_rms, theta0),
-           "final": rms_table(problem.scenario_rms, theta_best)}  # fmt: skip
-    if problem.heuristic_rms is not None:
-        rms["heuristic"] = rms_table(problem.heuristic_rms, theta0)
+    objh = None
+    if problem.evaluate is not None:  # one compiled program (the forward run gradient_cost timed)
+        j, r = evaluate_points(problem, result, [theta0, theta_best])
+        obj0 = _first_start_objective(result, theta0)
+        obj0 = float(j[0]) if obj0 is None else obj0
+        rms = {"initial": rms_table(r[0]), "final": rms_table(r[1])}
+        if problem.heuristic_evaluate is not None:
+            jh, rh = evaluate_points(problem, result, [theta0], heuristic=True)
+            objh = float(jh[0])
+            rms["heuristic"] = rms_table(rh[0])
+    else:  # [uncertainty]: J over the sampled plants, the RMS table at the nominal one
+        obj0 = objective_at(problem, result, theta0)
+        if problem.heuristic_objective is not None:
+            objh = float(jax.jit(problem.heuristic_objective)(theta0))
+        rms = {"initial": rms_table(jax.jit(problem.scenario_rms)(theta0)),
+               "final": rms_table(jax.jit(problem.scenario_rms)(theta_best))}  # fmt: skip
+        if problem.heuristic_rms is not None:
+            rms["heuristic"] = rms_table(jax.jit(problem.heuristic_rms)(theta0))
     starts = []
     for s in range(cfg.starts):
         th = start(result.best_theta, s)
@@ -126,7 +135,12 @@ def summarize(
         "starts": starts,
         "history": [[finite_or_none(float(v)) for v in row] for row in result.history],
         "cost": dict(cost),
-        "timing_s": {"compile": result.compile_s, "step": result.step_s, **timing},
+        "timing_s": {
+            "compile": result.compile_s,
+            "compile_cpu": result.compile_cpu_s,
+            "step": result.step_s,
+            **timing,
+        },
         "config": cfg.source,
         "run_config": "run.toml",
     }
@@ -136,13 +150,19 @@ def summarize(
     return out
 
 
-def objective_at(problem: Problem, result: TuneResult, theta: Mapping[str, Any]) -> float:
-    """``J(theta)``, taken from the run when ``theta`` was its first start (the usual case)."""
+def _first_start_objective(result: TuneResult, theta: Mapping[str, Any]) -> float | None:
+    """The run's ``J`` at its first start when that start is ``theta`` (the usual case)."""
     first = start(result.initial_theta, 0)
     pairs = zip(jax.tree.leaves(dict(first)), jax.tree.leaves(dict(theta)), strict=True)
     if all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in pairs):
         return float(result.initial_objective[0])
-    return float(jax.jit(problem.objective)(theta))
+    return None
+
+
+def objective_at(problem: Problem, result: TuneResult, theta: Mapping[str, Any]) -> float:
+    """``J(theta)``, taken from the run when ``theta`` was its first start (the usual case)."""
+    j = _first_start_objective(result, theta)
+    return float(jax.jit(problem.objective)(theta)) if j is None else j
 
 
 def toml_value(v: Any) -> str:
