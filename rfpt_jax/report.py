@@ -88,25 +88,27 @@ def collect_series(
     out = {}
     for key, run in flat.items():
         name, _, case = key.partition("/")
-        tr = run.result.trajectory
-        if tr is None:
+        if run.result.trajectory is None:
             raise ValueError(f"controller {key} was run without a saved trajectory")
-        t = np.asarray(tr.t)
+        tr = jax.device_get(run.result.trajectory)  # numpy from here: no eager XLA kernels
+        t = tr.t
         label = exp.labels.get(name, "")
         if case:
             case_label = exp.case(case).label or case
             label = f"{label}, {case_label}" if label else case_label
-        p = run_params(exp, params, case or None)
+        errors = run.errors  # computed in the compiled run (base.simulate_controller)
+        if errors is None:
+            errors = tracking_errors(exp, tr.t, tr.states, run_params(exp, params, case or None))
         out[key] = Series(
             name=key,
             label=label,
             t=t,
-            errors=tracking_errors(exp, tr.t, tr.states, p),
-            response_error=np.asarray(tr.r_d - tr.r_obs).reshape(len(t), -1),
+            errors=np.asarray(errors).reshape(len(t), -1),
+            response_error=(tr.r_d - tr.r_obs).reshape(len(t), -1),
             metrics=run.metrics,
-            r_d=np.asarray(tr.r_d).reshape(len(t), -1),
-            r_obs=np.asarray(tr.r_obs).reshape(len(t), -1),
-            u=np.asarray(tr.u).reshape(len(t), -1),
+            r_d=tr.r_d.reshape(len(t), -1),
+            r_obs=tr.r_obs.reshape(len(t), -1),
+            u=tr.u.reshape(len(t), -1),
         )
     return out
 

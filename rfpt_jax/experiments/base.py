@@ -33,7 +33,7 @@ from rfpt_jax.chatter import summarize
 from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.controllers import Controller
 from rfpt_jax.experiments.wording import parse_rule, rule_holds, thesis_rule
-from rfpt_jax.loop import FixedStep, SimResult, simulate
+from rfpt_jax.loop import FixedStep, SimResult, simulate, window_rms
 from rfpt_jax.params import as_arrays, set_path
 from rfpt_jax.plant import AbstractPlant
 from rfpt_jax.stability import DEFAULT_TOLERANCE, class_rms, classify
@@ -416,6 +416,10 @@ class ControllerRun:
     metrics: dict[str, Any]
     compile_s: float
     run_s: float
+    #: ``exp.error_fn`` over the saved times and states, ``(T, n_errors)``, computed inside the
+    #: compiled run (``None`` without a saved trajectory, or for a run made elsewhere: the
+    #: figures then evaluate it, :func:`rfpt_jax.report.tracking_errors`)
+    errors: np.ndarray | None = None
 
 
 def simulate_controller(
@@ -439,7 +443,7 @@ def simulate_controller(
     result_key = (cache_key, tuple(np.asarray(v).tobytes() for v in leaves))
     kept = _RESULTS.get(result_key)
     if kept is not None and kept[0] is exp:
-        return ControllerRun(kept[1].result, dict(kept[1].metrics), 0.0, 0.0)
+        return ControllerRun(kept[1].result, dict(kept[1].metrics), 0.0, 0.0, kept[1].errors)
     t0 = time.perf_counter()
     cached = _COMPILED.get(cache_key)
     if cached is None or cached[0] is not exp:
@@ -448,11 +452,15 @@ def simulate_controller(
         _COMPILED[cache_key] = cached
     compiled = cached[1]
     t1 = time.perf_counter()
-    result = jax.block_until_ready(compiled(p))
+    result, errors = jax.block_until_ready(compiled(p))
     t2 = time.perf_counter()
     metrics = controller_metrics(exp, result, settings)
-    run = ControllerRun(result, metrics, t1 - t0, t2 - t1)
-    _RESULTS[result_key] = (exp, ControllerRun(result, dict(metrics), run.compile_s, run.run_s))
+    errors = None if errors is None else np.asarray(errors)
+    run = ControllerRun(result, metrics, t1 - t0, t2 - t1, errors)
+    _RESULTS[result_key] = (
+        exp,
+        ControllerRun(result, dict(metrics), run.compile_s, run.run_s, errors),
+    )
     while len(_RESULTS) > RESULTS_KEPT:
         del _RESULTS[next(iter(_RESULTS))]  # the oldest first
     return run
@@ -506,10 +514,13 @@ def run_loop(
 
 
 def _compile(exp: Experiment, name: str, settings: Settings, save: bool, p: Any) -> Any:
+    """The compiled run ``p -> (SimResult, errors)``; ``errors`` is ``exp.error_fn`` (eq. of
+    the experiment's tracking errors) over the saved trajectory, ``(T, n_errors)``, in the same
+    program (no eager kernels afterwards), or ``None`` when nothing is saved."""
     controller = exp.controllers[name]()
 
     def run(p):
-        return run_loop(
+        result = run_loop(
             exp,
             controller,
             p,
@@ -520,6 +531,11 @@ def _compile(exp: Experiment, name: str, settings: Settings, save: bool, p: Any)
             save=save,
             save_every=settings.save_every,
         )
+        tr = result.trajectory
+        if tr is None:
+            return result, None
+        errors = jax.vmap(exp.error_fn, in_axes=(0, 0, None))(tr.t, tr.states, p)
+        return result, errors.reshape(tr.t.shape[0], -1)
 
     with gc_paused():
         return jax.jit(run).lower(p).compile()
@@ -539,11 +555,11 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
     ``max_rho_dG``/``rho_noncontractive_fraction``: the same for its spectral radius (both
     ``|G'|`` for a scalar iteration).
     """
-    m = result.metrics
+    m = jax.device_get(result.metrics)  # one transfer; the rest is numpy (no XLA dispatches)
     diverged = bool(m.diverged)
     count = int(m.count)
     out: dict[str, Any] = {}
-    rms, mx = np.asarray(m.rms), np.asarray(m.max_abs)
+    rms, mx = window_rms(m.sum_sq, m.count, m.diverged, xp=np), np.asarray(m.max_abs)
     for i, en in enumerate(exp.error_names):
         out[f"rms_{en}"] = float(rms[i]) if count or diverged else None
         out[f"max_abs_{en}"] = float(mx[i]) if count else None
@@ -572,15 +588,15 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
         )
     )
     if result.trajectory is not None:
-        tr = result.trajectory
-        t = np.asarray(tr.t)
+        tr = jax.device_get(result.trajectory)
+        t = tr.t
         w0, w1 = settings.window
         sel = (t >= w0) & (t <= w1) & (t < float(m.diverged_at))
-        e_p = np.asarray(tr.r_d - tr.r_obs)[sel]
+        e_p = (tr.r_d - tr.r_obs)[sel]
         out["rms_response_error"] = float(np.sqrt(np.mean(e_p**2))) if e_p.size else None
         if settings.save_every == 1:  # episodes need every cycle (see rfpt_jax.chatter)
             alive = t < float(m.diverged_at)
-            out["chattering"] = summarize(t[alive], np.asarray(tr.u)[alive], settings.dt_cycle)
+            out["chattering"] = summarize(t[alive], tr.u[alive], settings.dt_cycle)
         if exp.extra_metrics is not None:
             out.update(exp.extra_metrics(result, settings))
     return out

@@ -1,7 +1,8 @@
 """The shapes of an experiment, checked once at the edge before anything is compiled.
 
-:func:`check_shapes` evaluates, with :func:`jax.eval_shape` (abstract values only: nothing is
-computed and nothing compiled), every function of a user's experiment a run traces:
+:func:`check_shapes` evaluates, in one :func:`jax.eval_shape` trace (abstract values only:
+nothing is computed and nothing compiled), every function of a user's experiment a run
+traces:
 
 * ``initial_state(params)``: ``(nx,)``, ``nx = len(plant.state_names)``;
 * ``plant.vector_field(t, x, u, params)``: ``(nx,)`` for ``u`` of shape ``(nu,)``,
@@ -61,39 +62,58 @@ def _check(what: str, got: Any, shape: tuple[int, ...], why: str = "") -> None:
     raise ShapeError(f"{what} has shape {actual}; expected {_want(shape, shape == (1,))}{why}")
 
 
-def _abstract(fn: Callable[..., Any], *args: Any) -> Any:
-    return jax.eval_shape(fn, *args)
+def _eval(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` inside the one trace, its outputs made arrays as :func:`jax.eval_shape`
+    makes them (a Python scalar has shape ``()``; a value that is not a JAX type is refused)."""
+    return jax.tree.map(_array, fn(*args))
+
+
+def _array(v: Any) -> jax.Array:
+    return v if isinstance(v, jax.Array) else jnp.asarray(v)
+
+
+def _arg(shape: tuple[int, ...], dtype: Any) -> jax.Array:
+    """An argument of ``shape`` inside the one trace of :func:`check_shapes`: a traced value
+    like any input (its zeros are never read; only shapes are evaluated)."""
+    return jnp.zeros(shape, dtype)
 
 
 def check_shapes(exp: Experiment, params: Mapping[str, Any] | None = None) -> None:
     """Raise :class:`~rfpt_jax.signals.ShapeError` unless every function of ``exp`` returns
     the shape the loop needs (module docstring); ``params`` default to ``exp.params``.
 
-    Shapes: ``params`` is the experiment's parameter tree; nothing is returned.
+    Every check runs in one :func:`jax.eval_shape` trace (one call instead of one per function:
+    issue 26), in the order listed in the module docstring, so the first mismatch is the one
+    reported.  Shapes: ``params`` is the experiment's parameter tree; nothing is returned.
     """
     if not exp.controllers:  # chapter analysis only (plants-gallery): no loop to check
         return
     p = as_arrays(exp.params if params is None else params)
+    jax.eval_shape(lambda p: _check_all(exp, p), p)
+
+
+def _check_all(exp: Experiment, p: Mapping[str, Any]) -> None:
+    """The checks of :func:`check_shapes`, traced once with abstract parameters ``p``."""
     plant = exp.plant
     name = type(plant).__name__
     nx, nu, ne = len(plant.state_names), len(plant.input_names), len(exp.error_names)
     f64 = jnp.result_type(float)
-    t = jax.ShapeDtypeStruct((), f64)
-    u = jax.ShapeDtypeStruct((nu,), f64)
+    t = _arg((), f64)
+    u = _arg((nu,), f64)
 
-    x = _abstract(exp.initial_state, p)
+    x = _eval(exp.initial_state, p)
     _check("initial_state(params)", x, (nx,), f"one value per state of {name}.state_names")
-    x = jax.ShapeDtypeStruct((nx,), f64)
-    dx = _abstract(plant.vector_field, t, x, u, p["plant"])
+    x = _arg((nx,), f64)
+    dx = _eval(plant.vector_field, t, x, u, p["plant"])
     _check(f"{name}.vector_field(t, x, u, params)", dx, (nx,), "one derivative per state")
-    r = _abstract(plant.response, t, x, u, p["plant"])
+    r = _eval(plant.response, t, x, u, p["plant"])
     if not hasattr(r, "shape") or len(_shape(r)) > 1:
         got = _shape(r) if hasattr(r, "shape") else type(r).__name__
         raise ShapeError(
             f"{name}.response(t, x, u, params) has shape {got}; expected 1-D (nr,) or a scalar"
         )
     nr_response = math.prod(_shape(r))
-    e = _abstract(exp.error_fn, t, x, p)
+    e = _eval(exp.error_fn, t, x, p)
     names = ", ".join(exp.error_names)
     _check("error_fn(t, x, params)", e, (ne,), f"one per error name: {names}")
 
@@ -110,13 +130,13 @@ def _check_controller(
     name = type(plant).__name__
     nu = len(plant.input_names)
     f64 = jnp.result_type(float)
-    t = jax.ShapeDtypeStruct((), f64)
-    r_obs = jax.ShapeDtypeStruct((nr_response,), f64)
-    meas = Measurement(t, x, r_obs, jax.ShapeDtypeStruct((), jnp.bool_))
+    t = _arg((), f64)
+    r_obs = _arg((nr_response,), f64)
+    meas = Measurement(t, x, r_obs, _arg((), jnp.bool_))
     where = f"controller {cname}"
     nr = nr_response
     if controller.tracking is not None:
-        tr = _abstract(lambda m, q: _tracked(controller.tracking, m, q), meas, p)
+        tr = _eval(_tracked, controller.tracking, meas, p)
         nr = _shape(tr.q)[0]
         _check(
             f"{name}.response(t, x, u, params)",
@@ -125,15 +145,15 @@ def _check_controller(
             f"one per coordinate of the tracking function's q, {where}",
         )
         model = model_params(plant, p)
-        v = _abstract(plant.inverse, t, x, jax.ShapeDtypeStruct((nr,), f64), model)
+        v = _eval(plant.inverse, t, x, _arg((nr,), f64), model)
         _check(
             f"{name}.inverse(t, x, r, model)",
             v,
             (nu,),
             f"one per input {', '.join(plant.input_names)}, for r of shape ({nr},), {where}",
         )
-    state = _abstract(controller.init, p, meas)
-    info, _ = _abstract(controller.update, state, meas, p, jax.ShapeDtypeStruct((), f64))
+    state = _eval(controller.init, p, meas)
+    info, _ = _eval(controller.update, state, meas, p, _arg((), f64))
     _check(f"the control u of {where}", info.u, (nu,), f"inputs {', '.join(plant.input_names)}")
     _check(
         f"the desired response r_d of {where}",
