@@ -4,6 +4,12 @@
 backend (pyplot's global state, an interactive window in a notebook) and figures can be drawn
 from worker threads.  The three functions mirror the pyplot calls the writers use;
 :func:`envelope_points` thins a long line to what its pixels can show (issue 26).
+
+Every figure is attached to an Agg canvas (``FigureCanvasAgg``, matplotlib's way to draw
+without pyplot), so that a layout (``tight_layout``) and ``savefig`` at the figure's own dpi
+draw with one renderer and share its caches of text extents and of parsed mathtext tick labels
+(``10^{-2}``); on a bare ``Figure`` each of them made its own renderer and measured and parsed
+every label again (issue 26).
 """
 
 from __future__ import annotations
@@ -11,12 +17,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 
 def figure(**kwargs: Any) -> Figure:
-    """A new figure (``pyplot.figure`` without the global figure manager)."""
-    return Figure(**kwargs)
+    """A new figure (``pyplot.figure`` without the global figure manager) on an Agg canvas."""
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def subplots(
@@ -25,10 +34,13 @@ def subplots(
     *,
     figsize: tuple[float, float] | None = None,
     layout: str | None = None,
+    dpi: float | None = None,
     **kwargs: Any,
 ) -> tuple[Figure, Any]:
-    """``(fig, axes)`` as ``pyplot.subplots`` returns them."""
-    fig = Figure(figsize=figsize, layout=layout)
+    """``(fig, axes)`` as ``pyplot.subplots`` returns them, on an Agg canvas; ``dpi`` (default
+    matplotlib's ``figure.dpi``): give the dpi the figure is saved at, so that its layout is
+    measured with the renderer that draws it."""
+    fig = figure(figsize=figsize, layout=layout, dpi=dpi)
     return fig, fig.subplots(nrows, ncols, **kwargs)
 
 

@@ -38,6 +38,10 @@ from rfpt_jax.params import as_arrays
 FLOOR = 1e-12
 #: resolution of the figures (a line is thinned to one min/max pair per pixel column)
 DPI = 110
+#: the titles' height in axes coordinates: matplotlib's default place, given explicitly so that
+#: it does not measure every axis's ticks at each layout pass and draw to check whether a title
+#: must move up (it never must here: no axis has ticks or labels at the top); issue 26
+TITLE_Y = 1.0
 
 
 @dataclass(frozen=True)
@@ -190,7 +194,7 @@ def _plot_rows(
 
     n = len(series)
     height = 1.75 * n + 1.4
-    fig, axes = plotting.subplots(n, 1, figsize=(11, height), sharex=True, squeeze=False)
+    fig, axes = plotting.subplots(n, 1, figsize=(11, height), sharex=True, squeeze=False, dpi=DPI)
     axes = axes[:, 0]
     flat_rms = [r for rs in rms.values() for r in rs]
     ylim = _shared_ylim(list(values.values()), flat_rms)
@@ -219,7 +223,9 @@ def _plot_rows(
                 ax.axhline(r, color=f"C{j}" if several else "k", ls="--", lw=0.9)
         ax.set_ylim(*ylim)
         ax.grid(True, which="major", alpha=0.3)
-        ax.set_title(_title(s, what, rms[name], components, window, unit), fontsize=9, loc="left")
+        ax.set_title(
+            _title(s, what, rms[name], components, window, unit), fontsize=9, loc="left", y=TITLE_Y
+        )
         ax.set_ylabel(f"|{what}|")
     axes[-1].set_xlabel(f"t [{unit}]")
 
@@ -345,7 +351,9 @@ def plot_response_scatter(
     case one single straight line").  Each panel has its own square axes around the central
     99% of its points (runs can differ by orders of magnitude)."""
     rows, cols = _grid(len(series))
-    fig, axes = plotting.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows + 0.6), squeeze=False)
+    fig, axes = plotting.subplots(
+        rows, cols, figsize=(5.2 * cols, 4.4 * rows + 0.6), squeeze=False, dpi=DPI
+    )
     w0, w1 = settings.window
     picked: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, s in series.items():
@@ -388,7 +396,7 @@ def plot_response_scatter(
         text = f"{head}\nRMS(r_d - r_obs){pooled} = {'n/a' if r is None else f'{r:.2e}'}"
         if s.metrics.get("diverged"):
             text += f", DIVERGED at {s.metrics.get('diverged_at_s'):.3g} s"
-        ax.set_title(text, fontsize=8.5, loc="left")
+        ax.set_title(text, fontsize=8.5, loc="left", y=TITLE_Y)
         ax.set_xlabel("desired response r_d")
         ax.set_ylabel("realized response r_obs")
         ax.grid(True, alpha=0.3)
@@ -415,7 +423,7 @@ def plot_controls(
     n = len(series)
     height = 1.75 * n + 1.0
     fig, axes = plotting.subplots(
-        n, 1, figsize=(11, height), sharex=True, sharey=True, squeeze=False
+        n, 1, figsize=(11, height), sharex=True, sharey=True, squeeze=False, dpi=DPI
     )
     inputs = list(exp.plant.input_names)
     name_u = inputs[0] if len(inputs) == 1 else "u"
@@ -436,6 +444,7 @@ def plot_controls(
             f"{head}   |   max |{name_u}| over the window = {'n/a' if mx is None else f'{mx:.3g}'}",
             fontsize=9,
             loc="left",
+            y=TITLE_Y,
         )
         ax.set_ylabel(name_u)
         ax.grid(True, alpha=0.3)
