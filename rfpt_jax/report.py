@@ -27,8 +27,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.text import Text
 
 from rfpt_jax import plotting
 from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings, run_key, run_params
@@ -201,6 +203,7 @@ def _plot_rows(
     columns = int(fig.get_figwidth() * DPI)  # at least one min/max pair per pixel column
     bin_s, any_div = 0.0, False
     several = len(components) > 1
+    titles = []
     for ax, (name, s) in zip(axes, series.items(), strict=True):
         t, y = s.t, np.array(values[name], dtype=float).reshape(len(s.t), -1)
         div_at = s.metrics.get("diverged_at_s") if s.metrics.get("diverged") else None
@@ -223,9 +226,10 @@ def _plot_rows(
                 ax.axhline(r, color=f"C{j}" if several else "k", ls="--", lw=0.9)
         ax.set_ylim(*ylim)
         ax.grid(True, which="major", alpha=0.3)
-        ax.set_title(
+        row_title = ax.set_title(
             _title(s, what, rms[name], components, window, unit), fontsize=9, loc="left", y=TITLE_Y
         )
+        titles.append(row_title)
         ax.set_ylabel(f"|{what}|")
     axes[-1].set_xlabel(f"t [{unit}]")
 
@@ -257,10 +261,39 @@ def _plot_rows(
         frameon=False,
         bbox_to_anchor=(0.5, 1.0 - 0.32 / height),
     )
+    measured = layout_rows(fig, titles)
+    hidden = [ax for i, ax in enumerate(axes) if i not in measured]
+    for ax in hidden:  # the rows that cannot change the layout are not measured
+        ax.set_visible(False)
     fig.tight_layout(rect=(0, 0, 1, top))
+    for ax in hidden:
+        ax.set_visible(True)
     fig.savefig(path, dpi=DPI)
     plotting.close(fig)
     return Path(path)
+
+
+def layout_rows(fig: Figure, titles: list[Text]) -> set[int]:
+    """The rows of a :func:`_plot_rows` figure whose extents decide its tight layout.
+
+    Its rows share the time axis (tick labels on the last row only) and the log axis (the
+    same limits, hence the same tick labels and width on the left); they differ only in their
+    titles, whose width ``tight_layout`` does not count (it collapses a title to its centre).
+    ``tight_layout`` takes the largest overhang of any row on each side and the largest gap
+    between two adjacent rows (the bottom of the upper one, the title of the lower one).
+    Those are all found in the first two rows, the last row (the time axis), and the row
+    below the top one with the tallest title, with the row above it: measuring only these
+    gives the layout of all rows at a fraction of the text and tick layout (issue 26;
+    ``tests/test_report_layout.py``).  ``titles``: the rows' title artists, in row order.
+    """
+    n = len(titles)
+    rows = {0, min(1, n - 1), n - 1}
+    if n > 1:
+        renderer = fig.canvas.get_renderer()
+        heights = [title.get_window_extent(renderer).height for title in titles]
+        tallest = max(range(1, n), key=lambda i: heights[i])
+        rows |= {tallest - 1, tallest}
+    return rows
 
 
 def plot_tracking_errors(
