@@ -44,6 +44,9 @@ DPI = 110
 #: it does not measure every axis's ticks at each layout pass and draw to check whether a title
 #: must move up (it never must here: no axis has ticks or labels at the top); issue 26
 TITLE_Y = 1.0
+#: zlib level of the PNGs: 3 instead of Pillow's 6 writes the same pixels in about 40 % of the
+#: time (0.16 -> 0.07 s for a six-row figure of 1210 x 1309 pixels) into a 7 % larger file
+PNG = {"compress_level": 3}
 
 
 @dataclass(frozen=True)
@@ -268,7 +271,7 @@ def _plot_rows(
     fig.tight_layout(rect=(0, 0, 1, top))
     for ax in hidden:
         ax.set_visible(True)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
     plotting.close(fig)
     return Path(path)
 
@@ -441,7 +444,7 @@ def plot_response_scatter(
         fontsize=11,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
     plotting.close(fig)
     return Path(path)
 
@@ -485,7 +488,7 @@ def plot_controls(
     fig.suptitle(f"{exp.name}: control signal{'s' if len(inputs) > 1 else ''} "
                  f"{', '.join(inputs)}", fontsize=11)  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
     plotting.close(fig)
     return Path(path)
 
