@@ -33,7 +33,7 @@ from rfpt_jax.chatter import summarize
 from rfpt_jax.compile_cache import gc_paused
 from rfpt_jax.controllers import Controller
 from rfpt_jax.experiments.wording import parse_rule, rule_holds, thesis_rule
-from rfpt_jax.loop import FixedStep, SimResult, simulate, window_rms
+from rfpt_jax.loop import FixedStep, SimResult, simulate
 from rfpt_jax.params import as_arrays, set_path
 from rfpt_jax.plant import AbstractPlant
 from rfpt_jax.stability import DEFAULT_TOLERANCE, class_rms, classify
@@ -452,9 +452,9 @@ def simulate_controller(
         _COMPILED[cache_key] = cached
     compiled = cached[1]
     t1 = time.perf_counter()
-    result, errors = jax.block_until_ready(compiled(p))
+    result, rms, errors = jax.block_until_ready(compiled(p))
     t2 = time.perf_counter()
-    metrics = controller_metrics(exp, result, settings)
+    metrics = controller_metrics(exp, result, settings, rms=np.asarray(rms))
     errors = None if errors is None else np.asarray(errors)
     run = ControllerRun(result, metrics, t1 - t0, t2 - t1, errors)
     _RESULTS[result_key] = (
@@ -533,15 +533,17 @@ def _compile(exp: Experiment, name: str, settings: Settings, save: bool, p: Any)
         )
         tr = result.trajectory
         if tr is None:
-            return result, None
+            return result, result.metrics.rms, None
         errors = jax.vmap(exp.error_fn, in_axes=(0, 0, None))(tr.t, tr.states, p)
-        return result, errors.reshape(tr.t.shape[0], -1)
+        return result, result.metrics.rms, errors.reshape(tr.t.shape[0], -1)
 
     with gc_paused():
         return jax.jit(run).lower(p).compile()
 
 
-def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -> dict[str, Any]:
+def controller_metrics(
+    exp: Experiment, result: SimResult, settings: Settings, *, rms: np.ndarray | None = None
+) -> dict[str, Any]:
     """The per-controller metric block of ``summary.json``.
 
     Metrics cover the cycles of the window before any divergence; a metric over no samples is
@@ -553,13 +555,17 @@ def controller_metrics(exp: Experiment, result: SimResult, settings: Settings) -
     ``max_abs_dG``/``noncontractive_fraction``: the largest induced 2-norm of the iteration's
     Jacobian over the window and the share of window cycles where it is at least 1;
     ``max_rho_dG``/``rho_noncontractive_fraction``: the same for its spectral radius (both
-    ``|G'|`` for a scalar iteration).
+    ``|G'|`` for a scalar iteration).  ``rms``: the window RMS of each error as the compiled
+    run computed it (:func:`simulate_controller`); by default it is computed from
+    ``result.metrics`` with the same XLA operations.
     """
     m = jax.device_get(result.metrics)  # one transfer; the rest is numpy (no XLA dispatches)
     diverged = bool(m.diverged)
     count = int(m.count)
     out: dict[str, Any] = {}
-    rms, mx = window_rms(m.sum_sq, m.count, m.diverged, xp=np), np.asarray(m.max_abs)
+    if rms is None:  # XLA's arithmetic, as in the compiled run (its f64 division is not
+        rms = np.asarray(result.metrics.rms)  # numpy's correctly rounded one in the last bit)
+    mx = np.asarray(m.max_abs)
     for i, en in enumerate(exp.error_names):
         out[f"rms_{en}"] = float(rms[i]) if count or diverged else None
         out[f"max_abs_{en}"] = float(mx[i]) if count else None
