@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import rfpt_jax as rj
-from rfpt_jax import cli
+from rfpt_jax import cli, report
 from rfpt_jax.experiments import base, ch6_duffing, get
 from rfpt_jax.params import set_path
 
@@ -224,3 +224,20 @@ def test_simulate_controller_keeps_a_finished_run():
     assert not np.array_equal(
         np.asarray(moved.result.trajectory.states), np.asarray(first.result.trajectory.states)
     )
+
+
+def test_compiled_run_gives_the_tracking_errors_and_rms_of_its_trajectory():
+    """``ControllerRun.errors`` (``error_fn`` over the saved trajectory, inside the compiled run)
+    equals ``error_fn`` evaluated afterwards, and the summary's window RMS equals the one
+    computed from the run's metrics."""
+    exp = get("ch5-fhn")
+    s = dataclasses.replace(exp.settings, horizon=0.05, window_start=0.0)
+    run = base.simulate_controller(exp, "C1", exp.params, s)
+    tr = run.result.trajectory
+    assert run.errors is not None and run.errors.shape == (len(tr.t), len(exp.error_names))
+    after = report.tracking_errors(exp, tr.t, tr.states, exp.params)
+    np.testing.assert_allclose(run.errors, after, rtol=1e-12, atol=1e-15)
+    rms = np.asarray(run.result.metrics.rms)
+    for i, en in enumerate(exp.error_names):
+        np.testing.assert_allclose(run.metrics[f"rms_{en}"], rms[i], rtol=1e-12)
+    assert base.controller_metrics(exp, run.result, s) == run.metrics
