@@ -27,8 +27,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.text import Text
 
 from rfpt_jax import plotting
 from rfpt_jax.experiments.base import ControllerRun, Experiment, Settings, run_key, run_params
@@ -38,6 +40,13 @@ from rfpt_jax.params import as_arrays
 FLOOR = 1e-12
 #: resolution of the figures (a line is thinned to one min/max pair per pixel column)
 DPI = 110
+#: the titles' height in axes coordinates: matplotlib's default place, given explicitly so that
+#: it does not measure every axis's ticks at each layout pass and draw to check whether a title
+#: must move up (it never must here: no axis has ticks or labels at the top); issue 26
+TITLE_Y = 1.0
+#: zlib level of the PNGs: 3 instead of Pillow's 6 writes the same pixels in about 40 % of the
+#: time (0.16 -> 0.07 s for a six-row figure of 1210 x 1309 pixels) into a 7 % larger file
+PNG = {"compress_level": 3}
 
 
 @dataclass(frozen=True)
@@ -97,25 +106,27 @@ def collect_series(
     out = {}
     for key, run in flat.items():
         name, _, case = key.partition("/")
-        tr = run.result.trajectory
-        if tr is None:
+        if run.result.trajectory is None:
             raise ValueError(f"controller {key} was run without a saved trajectory")
-        t = np.asarray(tr.t)
+        tr = jax.device_get(run.result.trajectory)  # numpy from here: no eager XLA kernels
+        t = tr.t
         label = exp.labels.get(name, "")
         if case:
             case_label = exp.case(case).label or case
             label = f"{label}, {case_label}" if label else case_label
-        p = run_params(exp, params, case or None)
+        errors = run.errors  # computed in the compiled run (base.simulate_controller)
+        if errors is None:
+            errors = tracking_errors(exp, tr.t, tr.states, run_params(exp, params, case or None))
         out[key] = Series(
             name=key,
             label=label,
             t=t,
-            errors=tracking_errors(exp, tr.t, tr.states, p),
-            response_error=np.asarray(tr.r_d - tr.r_obs).reshape(len(t), -1),
+            errors=np.asarray(errors).reshape(len(t), -1),
+            response_error=(tr.r_d - tr.r_obs).reshape(len(t), -1),
             metrics=run.metrics,
-            r_d=np.asarray(tr.r_d).reshape(len(t), -1),
-            r_obs=np.asarray(tr.r_obs).reshape(len(t), -1),
-            u=np.asarray(tr.u).reshape(len(t), -1),
+            r_d=tr.r_d.reshape(len(t), -1),
+            r_obs=tr.r_obs.reshape(len(t), -1),
+            u=tr.u.reshape(len(t), -1),
         )
     return out
 
@@ -197,13 +208,14 @@ def _plot_rows(
 
     n = len(series)
     height = 1.75 * n + 1.4
-    fig, axes = plotting.subplots(n, 1, figsize=(11, height), sharex=True, squeeze=False)
+    fig, axes = plotting.subplots(n, 1, figsize=(11, height), sharex=True, squeeze=False, dpi=DPI)
     axes = axes[:, 0]
     flat_rms = [r for rs in rms.values() for r in rs]
     ylim = _shared_ylim(list(values.values()), flat_rms)
     columns = int(fig.get_figwidth() * DPI)  # at least one min/max pair per pixel column
     bin_s, any_div = 0.0, False
     several = len(components) > 1
+    titles = []
     for ax, (name, s) in zip(axes, series.items(), strict=True):
         t, y = s.t, np.array(values[name], dtype=float).reshape(len(s.t), -1)
         div_at = s.metrics.get("diverged_at_s") if s.metrics.get("diverged") else None
@@ -226,7 +238,10 @@ def _plot_rows(
                 ax.axhline(r, color=f"C{j}" if several else "k", ls="--", lw=0.9)
         ax.set_ylim(*ylim)
         ax.grid(True, which="major", alpha=0.3)
-        ax.set_title(_title(s, what, rms[name], components, window, unit), fontsize=9, loc="left")
+        row_title = ax.set_title(
+            _title(s, what, rms[name], components, window, unit), fontsize=9, loc="left", y=TITLE_Y
+        )
+        titles.append(row_title)
         ax.set_ylabel(f"|{what}|")
     axes[-1].set_xlabel(f"t [{unit}]")
 
@@ -258,10 +273,39 @@ def _plot_rows(
         frameon=False,
         bbox_to_anchor=(0.5, 1.0 - 0.32 / height),
     )
+    measured = layout_rows(fig, titles)
+    hidden = [ax for i, ax in enumerate(axes) if i not in measured]
+    for ax in hidden:  # the rows that cannot change the layout are not measured
+        ax.set_visible(False)
     fig.tight_layout(rect=(0, 0, 1, top))
-    fig.savefig(path, dpi=DPI)
+    for ax in hidden:
+        ax.set_visible(True)
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
     plotting.close(fig)
     return Path(path)
+
+
+def layout_rows(fig: Figure, titles: list[Text]) -> set[int]:
+    """The rows of a :func:`_plot_rows` figure whose extents decide its tight layout.
+
+    Its rows share the time axis (tick labels on the last row only) and the log axis (the
+    same limits, hence the same tick labels and width on the left); they differ only in their
+    titles, whose width ``tight_layout`` does not count (it collapses a title to its centre).
+    ``tight_layout`` takes the largest overhang of any row on each side and the largest gap
+    between two adjacent rows (the bottom of the upper one, the title of the lower one).
+    Those are all found in the first two rows, the last row (the time axis), and the row
+    below the top one with the tallest title, with the row above it: measuring only these
+    gives the layout of all rows at a fraction of the text and tick layout (issue 26;
+    ``tests/test_report_layout.py``).  ``titles``: the rows' title artists, in row order.
+    """
+    n = len(titles)
+    rows = {0, min(1, n - 1), n - 1}
+    if n > 1:
+        renderer = fig.canvas.get_renderer()
+        heights = [title.get_window_extent(renderer).height for title in titles]
+        tallest = max(range(1, n), key=lambda i: heights[i])
+        rows |= {tallest - 1, tallest}
+    return rows
 
 
 def plot_tracking_errors(
@@ -352,7 +396,9 @@ def plot_response_scatter(
     case one single straight line").  Each panel has its own square axes around the central
     99% of its points (runs can differ by orders of magnitude)."""
     rows, cols = _grid(len(series))
-    fig, axes = plotting.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows + 0.6), squeeze=False)
+    fig, axes = plotting.subplots(
+        rows, cols, figsize=(5.2 * cols, 4.4 * rows + 0.6), squeeze=False, dpi=DPI
+    )
     w0, w1 = settings.window
     picked: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, s in series.items():
@@ -395,7 +441,7 @@ def plot_response_scatter(
         text = f"{head}\nRMS(r_d - r_obs){pooled} = {'n/a' if r is None else f'{r:.2e}'}"
         if s.metrics.get("diverged"):
             text += f", DIVERGED at {s.metrics.get('diverged_at_s'):.3g} s"
-        ax.set_title(text, fontsize=8.5, loc="left")
+        ax.set_title(text, fontsize=8.5, loc="left", y=TITLE_Y)
         ax.set_xlabel("desired response r_d")
         ax.set_ylabel("realized response r_obs")
         ax.grid(True, alpha=0.3)
@@ -407,7 +453,7 @@ def plot_response_scatter(
         fontsize=11,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
     plotting.close(fig)
     return Path(path)
 
@@ -422,7 +468,7 @@ def plot_controls(
     n = len(series)
     height = 1.75 * n + 1.0
     fig, axes = plotting.subplots(
-        n, 1, figsize=(11, height), sharex=True, sharey=True, squeeze=False
+        n, 1, figsize=(11, height), sharex=True, sharey=True, squeeze=False, dpi=DPI
     )
     inputs = list(exp.plant.input_names)
     name_u = inputs[0] if len(inputs) == 1 else "u"
@@ -443,6 +489,7 @@ def plot_controls(
             f"{head}   |   max |{name_u}| over the window = {'n/a' if mx is None else f'{mx:.3g}'}",
             fontsize=9,
             loc="left",
+            y=TITLE_Y,
         )
         ax.set_ylabel(name_u)
         ax.grid(True, alpha=0.3)
@@ -450,7 +497,7 @@ def plot_controls(
     fig.suptitle(f"{exp.name}: control signal{'s' if len(inputs) > 1 else ''} "
                  f"{', '.join(inputs)}", fontsize=11)  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
     plotting.close(fig)
     return Path(path)
 
