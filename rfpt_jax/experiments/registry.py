@@ -268,9 +268,23 @@ def source_of(ref: str, *, relative_to: str | os.PathLike | None = None) -> dict
     return dict(_SOURCES[key])
 
 
+def _distributions_of(top: str) -> list[str]:
+    """The installed distributions that provide the top-level package ``top``: first the one
+    named like it whose ``top_level.txt`` lists it (one metadata read, as for ``rfpt_jax``),
+    else :func:`importlib.metadata.packages_distributions`, which reads every installed
+    distribution's file list (0.16 s of a ``rfpt run`` on a quiet machine)."""
+    try:
+        dist = metadata.distribution(top)
+        if top in (dist.read_text("top_level.txt") or "").split():
+            return [dist.metadata["Name"]]
+    except metadata.PackageNotFoundError:
+        pass
+    return list(metadata.packages_distributions().get(top, []))
+
+
 def _module_source(module) -> dict[str, str]:
     top = module.__name__.partition(".")[0]
-    dists = metadata.packages_distributions().get(top, [])
+    dists = _distributions_of(top)
     version = "unknown"
     if dists:
         try:
