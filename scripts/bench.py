@@ -89,6 +89,8 @@ import resource
 import shutil
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -482,23 +484,52 @@ def sweep_source(a_values, k_values, horizon: float, window: tuple[float, float]
     )
 
 
+@contextmanager
+def blocks_cpu_time() -> Iterator[list[float]]:
+    """Process CPU seconds (every thread) spent in the sweep's ``compute_block`` while the
+    context is open: what ``run_s`` times (compute, convert, store and verify each block),
+    counted only while this process ran, so a loaded machine disturbs it less than the wall.
+    The sweep runner's ``compute_block`` is wrapped for that time (the bench's measurement;
+    the store's ``timings`` stay as they are)."""
+    from rfpt_jax.sweep import run as sweep_run
+
+    spent = [0.0]
+    plain = sweep_run.compute_block
+
+    def timed(*args: Any, **kwargs: Any) -> None:
+        c0 = time.process_time()
+        try:
+            plain(*args, **kwargs)
+        finally:
+            spent[0] += time.process_time() - c0
+
+    sweep_run.compute_block = timed
+    try:
+        yield spent
+    finally:
+        sweep_run.compute_block = plain
+
+
 def run_project(
     toml_path: Path, out: Path, chunk: int, devices: list[Any] | None = None
 ) -> dict[str, Any]:
-    """``run_sweep`` of the config into ``out`` (the product path); timings and flat results."""
+    """``run_sweep`` of the config into ``out`` (the product path); timings (with
+    ``run_cpu_s``, :func:`blocks_cpu_time`) and flat results."""
     import xarray as xr
 
     from rfpt_jax.sweep import load_config, run_sweep
 
     cfg = load_config(toml_path)
     t0 = time.perf_counter()
-    plan = run_sweep(cfg, out, chunk=chunk, devices=devices or jax.devices())
+    with blocks_cpu_time() as cpu:
+        plan = run_sweep(cfg, out, chunk=chunk, devices=devices or jax.devices())
     wall = time.perf_counter() - t0
     rss = peak_rss_mb()  # before the results are read back
     ds = xr.open_zarr(plan.store)
     flat = {v: np.asarray(ds[v].values).ravel() for v in ("rms_e1", "stability", "contractive")}
     return {
         "timings": json.loads(ds.attrs["timings"]),
+        "run_cpu_s": cpu[0],
         "wall_s": wall,
         "peak_rss_mb": rss,
         "n_blocks": len(plan.blocks),
@@ -507,10 +538,13 @@ def run_project(
     }
 
 
-def run_engine(toml_path: Path, chunk: int, devices: list[Any], repeats: int) -> float:
+def run_engine(
+    toml_path: Path, chunk: int, devices: list[Any], repeats: int
+) -> tuple[float, float]:
     """Seconds of the sweep's compiled batch function alone (``sweep.batch_function``: the
-    same blocks, padded the same way), without the store: the fastest of ``repeats``.  The
-    project's ``run_s`` minus this is what storing and verifying the blocks costs."""
+    same blocks, padded the same way), without the store: the fastest of ``repeats``, in wall
+    and in process CPU time.  The project's ``run_s`` minus this is what storing and
+    verifying the blocks costs."""
     from rfpt_jax.sweep import batch_function, block_columns, load_config
     from rfpt_jax.sweep.geometry import padded_size
 
@@ -524,13 +558,14 @@ def run_engine(toml_path: Path, chunk: int, devices: list[Any], repeats: int) ->
         for i in range(0, n, step)
     ]
     fn = batch_function(cfg, devices).lower(blocks[0]).compile()
-    best = np.inf
+    best, best_cpu = np.inf, np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for cols in blocks:
             jax.block_until_ready(fn(cols))
+        best_cpu = min(best_cpu, time.process_time() - c0)
         best = min(best, time.perf_counter() - t0)
-    return best
+    return best, best_cpu
 
 
 def run_fused(
@@ -547,7 +582,7 @@ def run_fused(
 ) -> dict[str, Any]:
     """:func:`fused_c6` on the points ``(A, K)`` in blocks of ``chunk`` (padded like the
     sweep's, :func:`rfpt_jax.sweep.geometry.padded_size`); the fastest of ``repeats`` runs, and
-    ``rms_e1``."""
+    ``rms_e1``; ``cpu_s`` the fastest in process CPU time."""
     from rfpt_jax.sweep.geometry import padded_size
 
     dt, substeps = exp.settings.dt_cycle, exp.settings.substeps
@@ -565,13 +600,14 @@ def run_fused(
     t0 = time.perf_counter()
     fn = fn.lower(blocks[0][0], blocks[0][1]).compile()
     compile_s = time.perf_counter() - t0
-    best, rms = np.inf, None
+    best, best_cpu, rms = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         outs = [(jax.block_until_ready(fn(a, k)), m) for a, k, m in blocks]
+        best_cpu = min(best_cpu, time.process_time() - c0)
         best = min(best, time.perf_counter() - t0)
         rms = np.concatenate([np.asarray(o)[:m] for o, m in outs])
-    return {"run_s": best, "compile_s": compile_s, "rms_e1": rms,
+    return {"run_s": best, "cpu_s": best_cpu, "compile_s": compile_s, "rms_e1": rms,
             "cycles_per_s": n * n_cycles / best}  # fmt: skip
 
 
@@ -857,7 +893,10 @@ def sizes_table(
     sizes: list[int], out: Path, *, horizon: float, repeats: int, chunk: int, devices
 ) -> list[dict[str, Any]]:
     """Project (``run_sweep`` into a store) against the fused loop at each batch size, the two
-    interleaved and each the fastest of ``repeats`` runs."""
+    interleaved and each the fastest of ``repeats`` runs, in wall time (``ratio_fused``) and
+    in process CPU time (``ratio_fused_cpu``: the project's blocks, :func:`blocks_cpu_time`,
+    against the fused loop's calls; the steadier of the two on a machine shared with other
+    work)."""
     exp = get("ch6-duffing")
     dt = exp.settings.dt_cycle
     n_cycles = int(round(horizon / dt))
@@ -871,21 +910,25 @@ def sizes_table(
         toml_path = out / f"sizes_{n}.toml"
         toml_path.write_text(sweep_source(a_values, k_values, horizon, window))
         proj_s, fused_s, per_point_s, compile_s, proj = np.inf, np.inf, np.inf, None, None
+        proj_cpu, fused_cpu, per_point_cpu = np.inf, np.inf, np.inf
         for _ in range(repeats):
             sweep_dir = out / f"sizes_{n}_sweep"
             if sweep_dir.exists():
                 shutil.rmtree(sweep_dir)
             proj = run_project(toml_path, sweep_dir, chunk, devices)
             proj_s = min(proj_s, proj["timings"]["run_s"])
+            proj_cpu = min(proj_cpu, proj["run_cpu_s"])
             compile_s = proj["timings"]["compile_s"] if compile_s is None else compile_s
             fused = run_fused(exp, A, K, n_cycles=n_cycles, window=window, chunk=max(chunk, n),
                               devices=devices)  # fmt: skip
             fused_s = min(fused_s, fused["run_s"])
+            fused_cpu = min(fused_cpu, fused["cpu_s"])
             per_point = run_fused(exp, A, K, n_cycles=n_cycles, window=window, devices=devices,
                                   chunk=max(chunk, n), shared_master=False)  # fmt: skip
             per_point_s = min(per_point_s, per_point["run_s"])
+            per_point_cpu = min(per_point_cpu, per_point["cpu_s"])
         shutil.rmtree(out / f"sizes_{n}_sweep", ignore_errors=True)
-        engine_s = run_engine(toml_path, chunk, devices, repeats)
+        engine_s, engine_cpu = run_engine(toml_path, chunk, devices, repeats)
         points = A.size
         ok = proj["contractive"] & np.isfinite(proj["rms_e1"])
         diff = np.abs(proj["rms_e1"] - fused["rms_e1"])[ok]
@@ -899,8 +942,15 @@ def sizes_table(
             "ratio_fused_per_point": per_point_s / proj_s,
             "engine_cycles_per_s": points * n_cycles / engine_s,
             "storage_share": 1.0 - engine_s / proj_s,
+            "ratio_fused_cpu": fused_cpu / proj_cpu,
+            "ratio_fused_per_point_cpu": per_point_cpu / proj_cpu,
+            "engine_ratio_fused_cpu": fused_cpu / engine_cpu,
+            "storage_share_cpu": 1.0 - engine_cpu / proj_cpu,
             "project_run_s": proj_s,
             "fused_run_s": fused_s,
+            "project_run_cpu_s": proj_cpu,
+            "fused_run_cpu_s": fused_cpu,
+            "engine_run_cpu_s": engine_cpu,
             "project_compile_s_first": compile_s,
             "max_abs_diff_rms_e1": float(diff.max()) if diff.size else None,
         }
@@ -910,6 +960,13 @@ def sizes_table(
             f"{row['fused_per_point_cycles_per_s']:10.3g}  "
             f"ratio {row['ratio_fused_per_point']:.3f}  engine alone "
             f"{row['engine_cycles_per_s']:10.3g}  (|rms_e1 diff| {_g(row['max_abs_diff_rms_e1'])})",
+            flush=True,
+        )
+        print(
+            f"{'':9s}  CPU time: project {proj_cpu:.4f} s  fused {fused_cpu:.4f} s  ratio "
+            f"{row['ratio_fused_cpu']:.3f}  fused/pt ratio {row['ratio_fused_per_point_cpu']:.3f}"
+            f"  engine alone {engine_cpu:.4f} s (fused / engine "
+            f"{row['engine_ratio_fused_cpu']:.3f})",
             flush=True,
         )
         rows.append(row)
