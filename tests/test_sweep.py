@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import json
 import os
@@ -132,6 +133,50 @@ def test_resume_computes_only_missing_blocks(tmp_path, small_run):
     ds = xr.open_zarr(plan.store).load()
     assert json.loads(ds.attrs["timings"])["points_computed"] == 4
     xr.testing.assert_identical(ds.drop_attrs(), full.drop_attrs())
+
+
+def test_sweep_inside_a_running_event_loop(tmp_path, small_run):
+    """A block's store writes go through zarr's own I/O loop, so a sweep started where an
+    event loop already runs in the thread (a notebook cell) writes, verifies and marks its
+    blocks as anywhere else."""
+    _, _, full = small_run
+    cfg = sweep.load_config(_write(tmp_path, SMALL))
+
+    async def in_a_loop():
+        asyncio.get_running_loop()  # the loop a notebook runs cells in
+        return sweep.run_sweep(cfg, tmp_path / "out", chunk=4)
+
+    plan = asyncio.run(in_a_loop())
+    ds = xr.open_zarr(plan.store).load()
+    xr.testing.assert_identical(ds.drop_attrs(), full.drop_attrs())
+    names = sweep.markers.var_names(EXP.error_names)
+    assert sweep.damaged_blocks(plan.store, plan.marks, names) == []
+
+
+def test_a_block_that_does_not_read_back_as_written_is_refused(tmp_path):
+    """write_block compares what the store gives back with what it wrote, and a block that
+    differs is an error, never marked done."""
+    cfg = sweep.load_config(_write(tmp_path, SMALL))
+    plan = sweep.prepare(cfg, tmp_path / "out", 4)
+    arrays = plan.arrays()
+
+    class Lossy:  # a store that keeps every value but the last point's (an RMS is >= 0)
+        def __init__(self, inner):
+            self.inner = inner
+
+        async def setitem(self, sl, value):
+            value = np.array(value)
+            value.reshape(-1)[-1] = -1.0
+            await self.inner.setitem(sl, value)
+
+        async def getitem(self, sl):
+            return await self.inner.getitem(sl)
+
+    arrays["rms_e1"] = Lossy(arrays["rms_e1"])
+    fn = sweep.batch_function(cfg)
+    with pytest.raises(OSError, match="rms_e1 did not read back as written"):
+        sweep.compute_block(plan, plan.blocks[0], fn, 4)
+    assert not plan.done(plan.blocks[0])
 
 
 def test_resume_refuses_a_different_sweep(tmp_path):

@@ -12,6 +12,7 @@ complete sweep is reduced into ``DIR/results.zarr`` (:func:`write_summary`).
 
 from __future__ import annotations
 
+import asyncio
 import errno
 import fcntl
 import hashlib
@@ -32,6 +33,8 @@ import dask.array as da
 import numpy as np
 import xarray as xr
 import zarr
+import zarr.api.asynchronous as zarr_async
+from zarr.core.sync import sync as zarr_sync
 
 from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
 from rfpt_jax.sweep import identity as sweep_identity
@@ -44,12 +47,12 @@ from rfpt_jax.sweep.markers import (
     check_store,
     is_bool_var,
     mark_path,
-    read_block,
     store_record,
     var_names,
     verify_block,
 )
 from rfpt_jax.sweep.markers import block_record as block_record
+from rfpt_jax.sweep.markers import read_block as read_block  # .atlas reads a level with it
 from rfpt_jax.sweep.theory import store_band_shares
 from rfpt_jax.sweep.uncertainty import SAMPLE, summarize
 
@@ -197,13 +200,28 @@ class SweepPlan:
         return (sl for sl in self.blocks if not self.done(sl))
 
     def arrays(self) -> dict[str, Any]:
-        """The store's result arrays, opened once per plan for writing blocks (zarr's own
-        region writes: an xarray region write re-reads the metadata of every variable and
-        cost 4-8x as much per block)."""
+        """The store's result arrays as zarr's asynchronous arrays (``zarr.AsyncArray``, in
+        the store's variable order), opened once per plan for writing blocks
+        (:func:`write_block`; an xarray region write re-reads the metadata of every variable
+        and cost 4-8x as much per block)."""
         if self._arrays is None:
-            group = _open_group(self.store, mode="r+")
-            self._arrays = {v: group[v] for v in _result_vars(self.cfg)}
+            self._arrays = zarr_sync(_open_arrays(self.store, _result_vars(self.cfg)))
         return self._arrays
+
+
+async def _open_arrays(store: Path, names: Sequence[str]) -> dict[str, Any]:
+    group = await zarr_async.open_group(str(store), mode="r+")
+    return {v: await group.getitem(v) for v in names}
+
+
+async def _write_read(
+    stored: Mapping[str, Any], sl: tuple[slice, ...], data: Mapping[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """Write ``data`` into block ``sl`` of the asynchronous arrays ``stored``, every variable
+    at once, then read every variable of ``stored`` back, at once, in ``stored``'s order."""
+    await asyncio.gather(*(stored[k].setitem(sl, v) for k, v in data.items()))
+    back = await asyncio.gather(*(stored[k].getitem(sl) for k in stored))
+    return {k: np.ascontiguousarray(v) for k, v in zip(stored, back, strict=True)}
 
 
 def read_sweep_meta(
@@ -407,14 +425,20 @@ def _set_attrs(plan: SweepPlan, attrs: Mapping[str, Any]) -> None:
 
 def write_block(plan: SweepPlan, sl: tuple[slice, ...], arrays: Mapping[str, np.ndarray]) -> None:
     """Write one block's region of the store, read it back, and mark it done with a record of
-    what was read (see :func:`block_record`)."""
+    what was read (see :func:`block_record`).
+
+    The block's variables are written concurrently and then read back concurrently, in one
+    call into zarr's I/O loop (``zarr.core.sync.sync``, the loop zarr's synchronous API runs
+    on, so it works wherever that API does, under a running notebook loop too).  A write and
+    a read per variable through the synchronous API are 34 such calls for the 17 variables of
+    a ch. 6 sweep, each handing its chunk to the loop's thread and its compressor and file to
+    worker threads in turn: twice the CPU time of the one call (docs/engine.md, "The sweep's
+    store")."""
     shape = tuple(s.stop - s.start for s in sl)
     n = math.prod(shape)
     stored = plan.arrays()
     data = {k: np.asarray(v)[:n].reshape(shape) for k, v in arrays.items()}
-    for k, v in data.items():
-        stored[k][sl] = v
-    back = read_block(stored, list(stored), sl)  # read once: compared, then recorded
+    back = zarr_sync(_write_read(stored, sl, data))  # read once: compared, then recorded
     for k, v in data.items():
         if not np.array_equal(back[k], v, equal_nan=back[k].dtype.kind == "f"):
             raise OSError(errno.EIO, f"block {block_id(sl)} of {k} did not read back as written",
