@@ -48,6 +48,10 @@ so ``max_abs_diff_rms_e1_all_points`` is large there and means nothing.
 (``--repeats``, the fastest of each kept), and writes the table to ``DIR/bench.json``
 (``sizes``), with ``engine_cycles_per_s``: the sweep's compiled batch function alone, so that
 ``storage_share`` is the part of the sweep's ``run_s`` spent storing and verifying blocks.
+The same table in process CPU time (``ratio_fused_cpu``, ``ratio_fused_per_point_cpu``,
+``engine_ratio_fused_cpu``, ``storage_share_cpu``; the project's blocks, the fused loops' and
+the engine's calls, each the fastest of its runs) is the steadier one on a machine shared with
+other work.
 ``--platform gpu`` runs that table on the GPU in float64 (default sizes up to
 10**6 points); without a GPU it says so in one line and exits 2.
 
