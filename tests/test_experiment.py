@@ -241,3 +241,20 @@ def test_compiled_run_gives_the_tracking_errors_and_rms_of_its_trajectory():
     for i, en in enumerate(exp.error_names):
         np.testing.assert_allclose(run.metrics[f"rms_{en}"], rms[i], rtol=1e-12)
     assert base.controller_metrics(exp, run.result, s) == run.metrics
+
+
+def test_controllers_run_on_threads_give_the_runs_one_after_another():
+    """``simulate_controllers`` runs the compiled loops on worker threads: the metrics and the
+    saved trajectories equal those of one run after another, bit for bit, in the jobs' order."""
+    exp = get("ch6-duffing")
+    s = base.Settings(dt_cycle=1e-3, horizon=0.3, window_start=0.0)
+    jobs = [(c, exp.params, s) for c in ("C6", "C1", "C4")]
+    base._RESULTS.clear()
+    one = list(base.simulate_controllers(exp, jobs, workers=1))
+    base._RESULTS.clear()
+    three = list(base.simulate_controllers(exp, jobs, workers=3))
+    for a, b_ in zip(one, three, strict=True):
+        assert a.metrics == b_.metrics
+        np.testing.assert_array_equal(a.result.trajectory.states, b_.result.trajectory.states)
+        np.testing.assert_array_equal(a.errors, b_.errors)
+    assert one[0].metrics != one[1].metrics  # the order is the jobs' (C6 is not C1)

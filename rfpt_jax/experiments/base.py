@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -435,6 +437,48 @@ def simulate_controller(
     is a pure function of the parameters (noise from keys among them), so the kept result is
     the one a new run would give, bit for bit.
     """
+    return next(simulate_controllers(exp, [(name, params, settings)], save=save, workers=1))
+
+
+def simulate_controllers(
+    exp: Experiment,
+    jobs: Sequence[tuple[str, Mapping[str, Any], Settings]],
+    *,
+    save: bool = True,
+    workers: int | None = None,
+) -> Iterator[ControllerRun]:
+    """:func:`simulate_controller` of each ``(controller, params, settings)`` of ``jobs``,
+    yielded in order.  Each is compiled (traced) in this thread, then its compiled run starts
+    on one of ``workers`` threads (default: one per CPU core, at most one per job) while the
+    next compiles: XLA releases the GIL while it runs, so on ``n`` cores ``n`` runs proceed at
+    once.  The runs are independent pure functions, so the results are those of running them
+    one after another, bit for bit; ``run_s`` is each run's own wall time."""
+    n = workers if workers is not None else min(len(jobs), os.cpu_count() or 1)
+    with ThreadPoolExecutor(max(n, 1)) as pool:
+        pending = [_start(exp, name, params, settings, save, pool) for name, params, settings
+                   in jobs]  # fmt: skip
+        for job in pending:
+            yield _finish(exp, job)
+
+
+class _Job(NamedTuple):
+    """A job of :func:`simulate_controllers` under way: its run on a thread, or a kept one."""
+
+    settings: Settings
+    result_key: Any
+    compile_s: float
+    started: Future | ControllerRun
+
+
+def _start(
+    exp: Experiment,
+    name: str,
+    params: Mapping[str, Any],
+    settings: Settings,
+    save: bool,
+    pool: ThreadPoolExecutor,
+) -> _Job:
+    """Compile (or find) the run of one job and submit it to ``pool``."""
     settings.validate()
     p = as_arrays(params)
     leaves = jax.tree.leaves(p)
@@ -443,24 +487,35 @@ def simulate_controller(
     result_key = (cache_key, tuple(np.asarray(v).tobytes() for v in leaves))
     kept = _RESULTS.get(result_key)
     if kept is not None and kept[0] is exp:
-        return ControllerRun(kept[1].result, dict(kept[1].metrics), 0.0, 0.0, kept[1].errors)
+        run = kept[1]
+        return _Job(settings, result_key, 0.0,
+                    ControllerRun(run.result, dict(run.metrics), 0.0, 0.0, run.errors))  # fmt: skip
     t0 = time.perf_counter()
     cached = _COMPILED.get(cache_key)
     if cached is None or cached[0] is not exp:
         with traced(f"controller {name}"):  # the user's plant and functions are traced here
             cached = (exp, _compile(exp, name, settings, save, p))  # exp kept: id stays unique
         _COMPILED[cache_key] = cached
-    compiled = cached[1]
-    t1 = time.perf_counter()
-    result, rms, errors = jax.block_until_ready(compiled(p))
-    t2 = time.perf_counter()
+    compile_s = time.perf_counter() - t0
+    return _Job(settings, result_key, compile_s, pool.submit(_timed_run, cached[1], p))
+
+
+def _timed_run(compiled: Any, p: Any) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(compiled(p))
+    return out, time.perf_counter() - t0
+
+
+def _finish(exp: Experiment, job: _Job) -> ControllerRun:
+    """The job's :class:`ControllerRun` (its metrics on the host), kept for a later ask."""
+    settings, result_key, compile_s, started = job
+    if isinstance(started, ControllerRun):  # kept from an earlier run: nothing ran
+        return started
+    (result, rms, errors), run_s = started.result()
     metrics = controller_metrics(exp, result, settings, rms=np.asarray(rms))
     errors = None if errors is None else np.asarray(errors)
-    run = ControllerRun(result, metrics, t1 - t0, t2 - t1, errors)
-    _RESULTS[result_key] = (
-        exp,
-        ControllerRun(result, dict(metrics), run.compile_s, run.run_s, errors),
-    )
+    run = ControllerRun(result, metrics, compile_s, run_s, errors)
+    _RESULTS[result_key] = (exp, ControllerRun(result, dict(metrics), compile_s, run_s, errors))
     while len(_RESULTS) > RESULTS_KEPT:
         del _RESULTS[next(iter(_RESULTS))]  # the oldest first
     return run

@@ -3,7 +3,7 @@
 :func:`plan_run` validates everything a run needs before anything is simulated (the
 experiment by reference, ``--set`` values, settings, controllers, cases, the output directory
 and whether the trajectories fit in memory and on disk); :func:`execute` simulates every
-(controller, case) pair with :func:`rfpt_jax.experiments.base.simulate_controller`, reports the
+(controller, case) pair with :func:`rfpt_jax.experiments.base.simulate_controllers`, reports the
 table and the claims, and writes ``summary.json``, the figures and ``trajectories.npz``
 atomically (:mod:`rfpt_jax.outputs`).  ``rfpt run FILE.toml`` reads a run config:
 ``experiment``, optional ``controllers``, ``[sim]`` settings and ``[set]`` parameters.
@@ -15,6 +15,7 @@ import dataclasses
 import math
 import os
 import tempfile
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ from rfpt_jax.experiments.base import (
     planned_runs,
     run_key,
     run_params,
-    simulate_controller,
+    simulate_controllers,
     summary,
 )
 from rfpt_jax.experiments.registry import ExperimentError, resolve
@@ -414,10 +415,11 @@ def execute(plan: RunPlan, log: Callable[[str], None] | None = print) -> dict[st
         )
         say(_row(head, widths))
     by_pair: dict[tuple[str, str | None], ControllerRun] = {}
-    for (ctrl, case), name in zip(pairs, keys, strict=True):
-        run = simulate_controller(
-            exp, ctrl, run_params(exp, plan.params, case), case_settings(exp, s, case)
-        )
+    jobs = [(ctrl, run_params(exp, plan.params, case), case_settings(exp, s, case))
+            for ctrl, case in pairs]  # fmt: skip
+    t0 = time.perf_counter()
+    runs_done = simulate_controllers(exp, jobs)  # compiled in turn, run on every core
+    for (ctrl, case), name, run in zip(pairs, keys, runs_done, strict=True):
         by_pair[(ctrl, case)] = run
         m = run.metrics
         div = _fmt(m["diverged"]) + (
@@ -443,8 +445,7 @@ def execute(plan: RunPlan, log: Callable[[str], None] | None = print) -> dict[st
         for c in result["claims"]:
             verdict = "HOLDS" if c["holds"] else "FAILS"
             say(f"  [{verdict}] {c['claim']}: measured {_fmt(c['measured'])}")
-    total = sum(r.compile_s + r.run_s for r in by_pair.values())
-    say(f"simulation wall time: {total:.2f} s")
+    say(f"simulation wall time: {time.perf_counter() - t0:.2f} s")
 
     if plan.out is None:  # nothing written; chapter analysis still adds its summary keys
         if exp.extend is not None:
