@@ -303,6 +303,142 @@ ONLY_WITHOUT_CLAIMS = (
     *_only_without(*_OBSERVABLE, "observable"),
 )
 
+
+def _caused(m, c: str) -> float:
+    """The cart error the disturbance causes in ``c``: RMS x disturbed less clean (m)."""
+    return _rms(m, c, "disturbed", "rms_x") - _rms(m, c, "clean", "rms_x")
+
+
+def _caused_ratio(m) -> float:
+    """The disturbance-caused cart error with RFPT over that without: C2's over C1's (the
+    robustness the text speaks of; nan where C1's is not positive)."""
+    c1 = _caused(m, "C1")
+    return _caused(m, "C2") / c1 if c1 > 0 else math.nan
+
+
+def _theta_ratio(m, case: str) -> float:
+    return _rms(m, "C2", case, "rms_theta") / _rms(m, "C1", case, "rms_theta")
+
+
+_DISTURBED_SUMMARY = (
+    "The results show that if disturbance forces affect the system, the robustness of the "
+    "controller is significantly increased by the use of RFPT and the tracking errors are "
+    "decreased by orders of magnitude."
+)
+_CAUSED = (
+    "the disturbance-caused cart error with RFPT over that without: (RMS x disturbed - clean) "
+    "of C2 over C1's"
+)
+#: ch. 10's further statements: the chapter's introduction and summary, the text of ch. 10.3
+#: beside the captions, and the Fig. 10.4 caption's second statement
+MORE_CLAIMS = (
+    Claim(
+        "without disturbance the trajectories are a bit more shifted without RFPT than with it "
+        "(Fig. 10.4 caption): RMS x error C2/C1, clean",
+        lambda m: _rms(m, "C2", "clean", "rms_x") / _rms(m, "C1", "clean", "rms_x"),
+        quote="Without disturbance no significant difference can be seen, without RFPT the "
+        "trajectories are a bit more shifted than with RFPT.",
+        source="ch. 10.3, Fig. 10.4 (caption)",
+        words="a little (better)",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "with disturbance the improvement seems obvious (ch. 10.3, Fig. 10.4): RMS x error "
+        "C2/C1, disturbed",
+        lambda m: _rms(m, "C2", "disturbed", "rms_x") / _rms(m, "C1", "disturbed", "rms_x"),
+        quote="With disturbance the improvement seems obvious since without RFPT",
+        source="ch. 10.3, Fig. 10.4",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+        miss="as claim #1: RFPT acting on theta'' does not remove the kinematic law's lag and "
+        "the cascade's offset that set the cart error.",
+    ),
+    Claim(
+        "... since without RFPT there is a well observable fluctuation in the cart error that "
+        "depends on the disturbance (ch. 10.3, Fig. 10.4): RMS x disturbed/clean of C1",
+        lambda m: _increase(m, "C1"),
+        quote="there is a well observable fluctuation in the tracking error of x_c which "
+        "depends on the disturbance.",
+        source="ch. 10.3, Fig. 10.4",
+        words="visible / observable (an effect)",
+        lhs="C1 disturbed/clean",
+    ),
+    Claim(
+        "without RFPT the disturbance strongly affects the angle (ch. 10.3, Fig. 10.5): RMS "
+        "theta disturbed/clean of C1",
+        lambda m: _rms(m, "C1", "disturbed", "rms_theta") / _rms(m, "C1", "clean", "rms_theta"),
+        quote="Without RFPT the errors can easily be seen and the disturbance strongly affect "
+        "the angle.",
+        source="ch. 10.3, Fig. 10.5",
+        words="visible / observable (an effect)",
+        lhs="C1 disturbed/clean",
+    ),
+    Claim(
+        "with RFPT the angles remain almost zero (ch. 10.3 and Fig. 10.5's caption, one "
+        "sentence): the larger of RMS theta C2/C1, clean and disturbed",
+        lambda m: max(_theta_ratio(m, "clean"), _theta_ratio(m, "disturbed")),
+        quote="With RFPT the angles remain almost zero.",
+        source="ch. 10.3, Fig. 10.5",
+        words="almost zero (against the other's)",
+        lhs="max C2/C1",
+        miss=_WHY_THETA,
+    ),
+    Claim(
+        "with disturbance the robustness is significantly increased by RFPT (ch. 10.4): " + _CAUSED,
+        _caused_ratio,
+        quote=_DISTURBED_SUMMARY,
+        source="ch. 10.4, Figs. 10.3-10.6",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1 caused",
+        miss="the disturbance raises C2's cart error about as much as C1's (#4, #5: x1.18 "
+        "against x1.24).",
+    ),
+    Claim(
+        "... and the tracking errors are decreased by orders of magnitude (ch. 10.4): the "
+        "smaller of RMS x and RMS theta C1/C2, disturbed",
+        lambda m: min(
+            _rms(m, "C1", "disturbed", "rms_x") / _rms(m, "C2", "disturbed", "rms_x"),
+            _rms(m, "C1", "disturbed", "rms_theta") / _rms(m, "C2", "disturbed", "rms_theta"),
+        ),
+        quote=_DISTURBED_SUMMARY,
+        source="ch. 10.4, Figs. 10.4-10.6",
+        words="orders of magnitude",
+        lhs="min C1/C2",
+        miss=_WHY_THETA,
+    ),
+    Claim(
+        "in the ideal environment (no disturbance) the RFPT extension does not bring great "
+        "improvement (ch. 10.4): RMS x error C2/C1, clean",
+        lambda m: _rms(m, "C2", "clean", "rms_x") / _rms(m, "C1", "clean", "rms_x"),
+        quote="Though in ideal environment the RFPT extension does not bring great improvement "
+        "it cannot be assumed that real systems are not effected by external unknown forces.",
+        source="ch. 10.4, Fig. 10.4",
+        words="does not bring great improvement",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "RFPT significantly increases the robustness of the NN controller (ch. 10 "
+        "introduction): " + _CAUSED,
+        _caused_ratio,
+        quote="The results show that RFPT can significantly increase the robustness of the NN "
+        "controller.",
+        source="ch. 10 (introduction), Figs. 10.3-10.6",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1 caused",
+        miss="the disturbance raises C2's cart error about as much as C1's (#4, #5).",
+    ),
+    Claim(
+        "RFPT reduces the error caused by the disturbing forces (ch. 10.1): " + _CAUSED,
+        _caused_ratio,
+        quote="The results show that a simple pre-trained (inaccurate) feedforward neural "
+        "network controller can have difficulties when it faces disturbances, but RFPT can "
+        "reduce the error caused by the disturbing forces.",
+        source="ch. 10.1, Figs. 10.3-10.4",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C2/C1 caused",
+    ),
+)
+
 CASES = (
     Case("clean", "no disturbance", {"plant.dist": 0.0}),
     Case("disturbed", "sinusoidal disturbances on x'' and theta''", {"plant.dist": 1.0}),
@@ -397,7 +533,7 @@ def make_experiment(vector: bool = False) -> Experiment:
         error_fn=error_fn,
         error_names=("x", "theta"),
         class_errors=("x",),  # the controlled (tracked) coordinate of ch. 10
-        claims=CLAIMS + ONLY_WITHOUT_CLAIMS,
+        claims=CLAIMS + ONLY_WITHOUT_CLAIMS + MORE_CLAIMS,
         labels=LABELS,
         cases=CASES,
         figures=("tracking", "response", "control"),

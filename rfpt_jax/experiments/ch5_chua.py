@@ -128,6 +128,38 @@ CLAIMS = (
             ("tracking error is", "vC2 - vC2~", "rms_e_vC2"),
         )
     ),
+    Claim(
+        "the tracking error is reduced significantly with RFPT (Fig. 5.6 caption): RMS vC2 - "
+        "vC2~ C2/C1 at Lambda = 2",
+        lambda m: _rms(m, "C2", "Lambda=2", "rms_e_vC2") / _rms(m, "C1", "Lambda=2", "rms_e_vC2"),
+        quote="The tracking error is reduced significantly with RFPT.",
+        source="ch. 5.3, Fig. 5.6 (caption)",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "without G2, C1 with a larger Lambda (10) does not reach the results of C2 with the "
+        "small Lambda (2): RMS vC2 - vC2~ C1 Lambda=10 / C2 Lambda=2",
+        lambda m: _rms(m, "C1", "Lambda=10") / _rms(m, "C2", "Lambda=2"),
+        quote="If Λ is increased then better results can be gained, but without the extension "
+        "of function G_2 it does not reach the results of the RFPT-based controller with small "
+        "Λ .",
+        source="ch. 5.3, Fig. 5.8",
+        words="not similar / cannot reach",
+        lhs="C1(10)/C2(2)",
+    ),
+    Claim(
+        "even a poorly adjusted controller combined with RFPT (C2, Lambda = 2) outperforms a "
+        "well set controller (C1, Lambda = 10) (ch. 5.4): RMS vC2 - vC2~ C2 Lambda=2 / C1 "
+        "Lambda=10",
+        lambda m: _rms(m, "C2", "Lambda=2") / _rms(m, "C1", "Lambda=10"),
+        quote="The results prove that the performance of the original controllers can "
+        "significantly be increased with RFPT, and that even a poorly adjusted controller "
+        "combined with RFPT outperforms a well set controller.",
+        source="ch. 5.4, Fig. 5.8",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C2(2)/C1(10)",
+    ),
 )
 
 EXPERIMENT = Experiment(

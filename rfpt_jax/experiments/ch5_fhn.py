@@ -142,6 +142,12 @@ def transient_metrics(result, settings):
 
 
 _ONE_THIRD = "RFPT reduces the error every time to its one third."
+#: ch. 5.4: two statements, one claim here and one in ch5-chua
+_SUMMARY = (
+    "The results prove that the performance of the original controllers can significantly be "
+    "increased with RFPT, and that even a poorly adjusted controller combined with RFPT "
+    "outperforms a well set controller."
+)
 _ONE_LINE = (
     "With controller C_2 without disturbances the figure shows almost one single line, but with "
     "controller C_1 there is a significant difference between the system responses."
@@ -231,6 +237,18 @@ CLAIMS = (
         miss="without disturbance the driven neurons nearly synchronize without control and C2 "
         "ends above C1 over the window (as claim #0); with disturbance C2 does reduce C1's "
         "error.",
+    ),
+    Claim(
+        "the performance of the original controller is significantly increased with RFPT "
+        "(ch. 5.4, the chapter's summary; its other half, the poorly adjusted controller, is "
+        "ch5-chua's): the larger of the RMS x1-y1 ratios C2/C1 without and with disturbance",
+        lambda m: max(_ratio(m, "rms_e1", "clean"), _ratio(m, "rms_e1", "disturbed")),
+        quote=_SUMMARY,
+        source="ch. 5.4, Figs. 5.1 and 5.6",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="max C2/C1",
+        miss="as claim #6: without disturbance C2 ends above C1 over the window; with "
+        "disturbance C2 reaches 0.73 of C1's error, not the factor 2 of 'significantly'.",
     ),
 )
 

@@ -169,7 +169,8 @@ _ALL_REDUCE = (
 )
 
 # claim indices (READINGS): 0 C3/C6, 1 C5/C6, 2 C4/others, 3 C2/C3, 4 C1/C3, then the
-# claims of Figs. 6.5-6.8 (5-11), then the captions of Figs. 6.3 and 6.8 (12, 13)
+# claims of Figs. 6.5-6.8 (5-11), then the captions of Figs. 6.3 and 6.8 (12, 13), Fig. 6.5's
+# caption (14), the introduction's and the summary's C4 claims (15, 16)
 CLAIMS = (
     Claim(
         "C6 lowers the RMS of x1-y1 by more than two orders of magnitude against the "
@@ -321,6 +322,40 @@ CLAIMS = (
         source="ch. 6.2, Fig. 6.8 (caption)",
         words="similar / does not differ",
         lhs="C5/C6",
+    ),
+    Claim(
+        "C3 might succeed but not as well as the recalculated C1 (Fig. 6.5 caption): RMS "
+        "response error C1/C3",
+        lambda m: _resp(m, "C1") / _resp(m, "C3"),
+        quote="C_3 might succeed, but not as well as C_1 which has two PD controllers.",
+        source="ch. 6.2, Fig. 6.5 (caption)",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C1/C3",
+        miss="as for claim 8: C1's response error is the largest of the three without RFPT.",
+    ),
+    Claim(
+        "the extra (second) controller gains additional tracking error reduction compared to "
+        "the original two RFPT versions (ch. 6 introduction): RMS x1-y1 of C4 over the better "
+        "of C5 and C6",
+        lambda m: _rms(m, "C4") / min(_rms(m, "C5"), _rms(m, "C6")),
+        quote="The extra controller gains additional tracking error reduction compared to the "
+        "original two versions.",
+        source="ch. 6 (introduction), Figs. 6.6-6.7",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C4/best of C5, C6",
+        miss="as for claim 2: C4 reaches about C6's error and C5 does better than both.",
+    ),
+    Claim(
+        "with the second controller the recalculated RFPT controller considerably decreases "
+        "the tracking error (ch. 6.3): RMS x1-y1 of C4 over the better of C5 and C6",
+        lambda m: _rms(m, "C4") / min(_rms(m, "C5"), _rms(m, "C6")),
+        quote="The great advantage of the second controller is that with the help of it the "
+        'proposed new RFPT-based "recalculated" controller considerably decreases the tracking '
+        "error",
+        source="ch. 6.3, Figs. 6.6-6.7",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C4/best of C5, C6",
+        miss="as for claim 2: C4 reaches about C6's error and C5 does better than both.",
     ),
 )
 

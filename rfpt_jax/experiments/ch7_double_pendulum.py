@@ -245,6 +245,34 @@ CLAIMS = (
         lhs="C2 share",
         miss="C2 (A = 1e-6 fixed) stays within 1 mm of the nominal the whole run here.",
     ),
+    Claim(
+        "the proposed parameter tuning causes tracking error reduction (Fig. 7.4 caption): RMS "
+        "cart error C3/C2 (tuning on over A fixed)",
+        lambda m: _get(m, "C3", "rms_e", math.inf) / _get(m, "C2", "rms_e", math.inf),
+        quote="The proposed parameter tuning causes tracking error reduction.",
+        source="ch. 7.2, Fig. 7.4 (caption)",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C3/C2",
+    ),
+    Claim(
+        "RFPT with a fixed parameter ameliorates the controller's results (ch. 7.3): RMS cart "
+        "error C2/C1",
+        lambda m: _get(m, "C2", "rms_e", math.inf) / _get(m, "C1", "rms_e", math.inf),
+        quote="The results show that though RFPT with fixed parameter can ameliorate the "
+        "controllers' results in many cases, stable improvement is not always achievable.",
+        source="ch. 7.3, Fig. 7.3",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "the tuning helps the fixed parameter's deficiency (ch. 7.3): RMS cart error C3/C2",
+        lambda m: _get(m, "C3", "rms_e", math.inf) / _get(m, "C2", "rms_e", math.inf),
+        quote="The proposed tuning technique can help this deficiency and precise trajectory "
+        "tracking can be achieved when the parameter tuning is switched on.",
+        source="ch. 7.3, Fig. 7.3",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C3/C2",
+    ),
 )
 
 

@@ -135,6 +135,17 @@ def _longest(m):
     return ch["longest_s"] if ch["episodes"] >= 1 else math.nan
 
 
+_FIG82 = "In the lower figures chattering occurs three times and stopped in short time."
+_SHORT_PERIODS = (
+    "Although, in this chapter, it is shown that though RFPT can make the controllers unstable "
+    "for very short periods, it can still improve a controller's results."
+)
+_REDUCES = (
+    "As a result, stability of the RFPT-based controllers is achieved and though, function H "
+    "is not always convergent, RFPT can reduce the tracking error achieved by the original "
+    "controller significantly."
+)
+
 CLAIMS = (
     Claim(
         "the trajectory tracking is much better with C2: RMS of x_N - x, C2/C1",
@@ -184,6 +195,82 @@ CLAIMS = (
         quote="With C_2 the tracking error is significantly smaller (even with the chattering "
         "effect).",
         source="ch. 8.2, Fig. 8.4 (caption)",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "with C2 chattering occurs three times (Fig. 8.2 caption): number of episodes",
+        lambda m: _chatter(m, "C2")["episodes"],
+        quote=_FIG82,
+        source="ch. 8.2, Fig. 8.2 (caption)",
+        words="N times (a count)",
+        n=3,
+        lhs="episodes",
+        miss="one chattering episode here (as claim #1).",
+    ),
+    Claim(
+        "... and stopped in short time (Fig. 8.2 caption): the longest C2 chattering episode, "
+        "s, against a quarter of the nominal period",
+        lambda m: _longest(m),
+        quote=_FIG82,
+        source="ch. 8.2, Fig. 8.2 (caption)",
+        words="in (very) short time",
+        n=SHORT_S,
+        lhs="longest episode (s)",
+    ),
+    Claim(
+        "the algorithm relaxes and stops the chattering in short time (Fig. 8.3 caption): the "
+        "longest C2 chattering episode, s, against a quarter of the nominal period",
+        lambda m: _longest(m),
+        quote="Chattering occurs, but the proposed algorithm relaxes and stops it in short time.",
+        source="ch. 8.2, Fig. 8.3 (caption)",
+        words="in (very) short time",
+        n=SHORT_S,
+        lhs="longest episode (s)",
+    ),
+    Claim(
+        "with C2 the trajectories run together (Fig. 8.1), against C1's imprecise tracking: "
+        "RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote="With C_2 the trajectories run together.",
+        source="ch. 8.2, Fig. 8.1",
+        words="almost one (single) line",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "RFPT makes the controller unstable only for very short periods (ch. 8.3): the longest "
+        "C2 chattering episode, s, against a quarter of the nominal period",
+        lambda m: _longest(m),
+        quote=_SHORT_PERIODS,
+        source="ch. 8.3, Figs. 8.2-8.3",
+        words="in (very) short time",
+        n=SHORT_S,
+        lhs="longest episode (s)",
+    ),
+    Claim(
+        "... it can still improve the controller's results (ch. 8.3): RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote=_SHORT_PERIODS,
+        source="ch. 8.3, Fig. 8.4",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="C2/C1",
+    ),
+    Claim(
+        "stability of the RFPT-based controller is achieved (ch. 8.3): 1 when C2 does not "
+        "diverge, else 0",
+        lambda m: 0.0 if m["C2"]["diverged"] else 1.0,
+        quote=_REDUCES,
+        source="ch. 8.3, Fig. 8.4",
+        words="is (not) achieved",
+        n=1.0,
+        lhs="C2 stable (1/0)",
+    ),
+    Claim(
+        "... and RFPT reduces the original controller's tracking error significantly (ch. "
+        "8.3): RMS of x_N - x, C2/C1",
+        lambda m: _rms(m, "C2") / _rms(m, "C1"),
+        quote=_REDUCES,
+        source="ch. 8.3, Fig. 8.4",
         words="significantly / considerably / obvious (better, smaller, shorter)",
         lhs="C2/C1",
     ),

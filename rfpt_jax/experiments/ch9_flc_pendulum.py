@@ -479,6 +479,82 @@ CAPTION_CLAIMS = (
     ),
 )
 
+
+def _c2_over_c1(m, case: str) -> float:
+    """C2's balancing time over C1's in ``case`` (0: C1 never balances, C2 does; inf: C2
+    never, C1 does; nan: neither)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(np.divide(_bt(m, "C2", case), _bt(m, "C1", case)))
+
+
+#: the cases ch. 9.4 calls "simple": 15 deg, with and without the noise (not the "more
+#: extreme" 72 deg without friction)
+SIMPLE_CASES = ("nominal", "noise")
+
+
+def _bisect_worst(m) -> float:
+    """Of the simple cases' ratios C2/C1, the one farthest from one half on a log scale (so
+    the band of 'bisects' holds only when it holds in every simple case; nan where a ratio
+    does not exist)."""
+    r = np.array([_c2_over_c1(m, c) for c in SIMPLE_CASES])
+    if np.isnan(r).any():
+        return math.nan
+    with np.errstate(divide="ignore"):
+        far = np.abs(np.log(r / 0.5))
+    return float(r[int(np.argmax(far))])
+
+
+def _worst_ratio(m) -> float:
+    """The largest ratio C2/C1 of the balancing times over the three cases (nan where one
+    does not exist)."""
+    return float(np.max(np.array([_c2_over_c1(m, c.name) for c in CASES])))
+
+
+_SUMMARY_MISS = (
+    _EXPANDS + _NO_BALANCE.format(c="C3") + " at 15 deg, and C1 balances from 72 deg at 3.5 s."
+)
+_INTRO = (
+    "According to the results, the RFPT-based FLC outperforms the traditional fuzzy logic "
+    "controllers and significantly reduces the necessary balancing time."
+)
+#: the balancing-time statements of ch. 9.1 (one sentence, two claims) and ch. 9.4
+SUMMARY_CLAIMS = (
+    Claim(
+        "every case: C2 (G1 as printed) outperforms the FLC C1 (ch. 9.1), on the balancing "
+        "time: the largest balancing-time ratio C2/C1 over the three cases (0: C1 never "
+        "balances, inf: C2 never)",
+        _worst_ratio,
+        quote=_INTRO,
+        source="ch. 9.1, Figs. 9.7, 9.9 and 9.11",
+        words="better / more accurate / improves / reduces / shorter",
+        lhs="max C2/C1",
+        miss=_SUMMARY_MISS,
+    ),
+    Claim(
+        "every case: C2 (G1 as printed) significantly reduces the necessary balancing time "
+        "(ch. 9.1): the largest balancing-time ratio C2/C1 over the three cases",
+        _worst_ratio,
+        quote=_INTRO,
+        source="ch. 9.1, Figs. 9.7, 9.9 and 9.11",
+        words="significantly / considerably / obvious (better, smaller, shorter)",
+        lhs="max C2/C1",
+        miss=_SUMMARY_MISS,
+    ),
+    Claim(
+        "15 deg, with and without noise (the simple cases): RFPT (C2, G1 as printed) bisects "
+        "the FLC's balancing time (ch. 9.4): of the two balancing-time ratios C2/C1, the one "
+        "farthest from 1/2",
+        _bisect_worst,
+        quote="The results show that in simple cases the RFPT can bisect the balancing time "
+        "of the FLC.",
+        source="ch. 9.4, Figs. 9.7 and 9.9",
+        words=_STATED,
+        n=0.5,
+        lhs="C2/C1",
+        miss=_EXPANDS + _NO_BALANCE.format(c="C3") + ".",
+    ),
+)
+
 CASES = (
     Case("nominal", "15 deg, no noise", {"plant.dist": 0.0}),
     Case("noise", "15 deg, sinusoidal noise on xc'' and theta''", {"plant.dist": 1.0}),
@@ -610,7 +686,7 @@ def make_experiment(
         error_fn=error_fn,
         error_names=("theta", "xc"),
         class_errors=("theta",),  # the controlled angle; the cart position is not tracked
-        claims=CLAIMS + CART_CLAIMS + CAPTION_CLAIMS,
+        claims=CLAIMS + CART_CLAIMS + CAPTION_CLAIMS + SUMMARY_CLAIMS,
         labels=LABELS,
         cases=CASES,
         figures=("tracking", "response", "control"),

@@ -155,6 +155,13 @@ WORDINGS: dict[str, Wording] = {
             _between(1 / TOL, 1.0, hi_op="<"),
         ),
         Wording(
+            "a slight increase",
+            "1 < x ≤ 4/3",
+            "larger, but by no more than what 'similar' still allows: 'a little' on the side "
+            "of an increase",
+            _between(1.0, TOL, "<", "≤"),
+        ),
+        Wording(
             "does not increase",
             "x ≤ 1",
             "not at all larger",
@@ -203,6 +210,19 @@ WORDINGS: dict[str, Wording] = {
             "the response error is almost nil against the other's 'significant difference': "
             "one order of magnitude below it",
             _op("≤", 0.1),
+        ),
+        Wording(
+            "almost zero (against the other's)",
+            "x ≤ 1/10 (own over the other's)",
+            "a quantity that 'remains almost zero' where the other's does not: one order of "
+            "magnitude below the other's (as 'almost one line')",
+            _op("≤", 0.1),
+        ),
+        Wording(
+            "does not bring great improvement",
+            "1/2 < x < 1",
+            "an improvement, but by less than the factor 2 of 'significantly'",
+            _between(0.5, 1.0, "<", "<"),
         ),
         Wording(
             "very high",

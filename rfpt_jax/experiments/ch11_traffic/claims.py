@@ -124,6 +124,20 @@ _SOURCES: dict[str, dict[str, Any]] = {
         "source": "ch. 11.2, Fig. 11.10",
         "words": "significantly / considerably / obvious (better, smaller, shorter)",
     },
+    "slight-increase": {
+        "quote": "The parameter approximation results in a slight increase in the error.",
+        "source": "ch. 11.2, Fig. 11.7 (caption)",
+        "words": "a slight increase",
+    },
+    "shifted-Ex2": {
+        "quote": "When using C_1 the error is shifted, otherwise it is not.",
+        "source": "ch. 11.2, Fig. 11.10 (caption)",
+    },
+    "low-sampling-caption": {
+        "quote": "The low sampling time results in error reduction.",
+        "source": "ch. 11.2, Fig. 11.10 (caption)",
+        "words": "better / more accurate / improves / reduces / shorter",
+    },
     "x10": {
         "quote": "The simulations show that with controller C_1 the error remains shifted (like "
         "in the previous example) and gets ten times bigger because of the parameter "
@@ -251,6 +265,33 @@ def case_claims(cases: Mapping[str, Mapping[str, Any]], key: str = "dense") -> l
         add("C2's error in Ex2 (approximate) does not increase its order of magnitude against "
             "Ex1 (exact); rms Ex2 C2-approx / Ex1 C2-exact", rms(a) / rms(b),
             **_SOURCES["order"], lhs="Ex2 C2 / Ex1 C2")  # fmt: skip
+    # the captions of Figs. 11.7 and 11.10 (their other sentences are claims above)
+    a, b = f"Ex1/C2-approx/{s}", f"Ex1/C2-exact/{s}"
+    if a in cases and b in cases:
+        add("Ex1: the parameter approximation results in a slight increase in C2's error (Fig. "
+            "11.7 caption); rms C2-approx / C2-exact", rms(a) / rms(b),
+            **_SOURCES["slight-increase"], lhs="C2-approx/C2-exact")  # fmt: skip
+    n1 = f"Ex1/C1-exact/{s}"
+    if n1 in cases:
+        add("Ex1: with C1 there is a permanent error component, strongly shifted (Fig. 11.7 "
+            "caption): share of time with the majority sign", _stat(cases, n1, key)[
+                "share_one_sign"], **_SOURCES["zero-Ex1-approx"] | {"words": "great majority"},
+            lhs="share", miss=_SIGN_MISS)  # fmt: skip
+    n1, n2 = f"Ex2/C1-approx/{s}", f"Ex2/C2-approx/{s}"
+    if n1 in cases:
+        add("Ex2: with C1 the error is shifted (Fig. 11.10 caption): share of time with the "
+            "majority sign", _stat(cases, n1, key)["share_one_sign"],
+            **_SOURCES["shifted-Ex2"], words="great majority", lhs="share",
+            miss=_SIGN_MISS)  # fmt: skip
+    if n2 in cases:
+        add("Ex2: ... otherwise (C2) it is not shifted (Fig. 11.10 caption): |mean| / rms",
+            abs(_stat(cases, n2, key)["bias_over_rms"]), **_SOURCES["shifted-Ex2"],
+            words="around zero", lhs="|mean|/rms")  # fmt: skip
+    a, b = f"Ex2/C2-approx/{f}", f"Ex2/C2-approx/{s}"
+    if a in cases and b in cases:
+        add(f"Ex2, approx: the low sampling time results in error reduction (Fig. 11.10 "
+            f"caption); rms {f} / {s}", rms(a) / rms(b), **_SOURCES["low-sampling-caption"],
+            lhs=f"{f}/{s}")  # fmt: skip
     return claims
 
 

@@ -383,6 +383,31 @@ def claims(cases: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
             lambda c: _case(c, "ex1-rfpt", "stop_distance_m") / _case(c, "ex1", "stop_distance_m"),
             _check(_FUTURE, "ch. 13.3", "ex1-rfpt/ex1 < 1", _NOT_THESIS),
         ),
+        (
+            "the braking route on dry asphalt is decreased significantly against the changing "
+            "roads (Fig. 12.9 caption): distance ratio ex2/ex1",
+            lambda c: _case(c, "ex2", "stop_distance_m") / _case(c, "ex1", "stop_distance_m"),
+            {
+                "quote": "The braking route is decreased significantly compared to the changing "
+                "road conditions (see Fig. 12.5).",
+                "source": "ch. 12.3, Fig. 12.9 (caption)",
+                "words": "significantly / considerably / obvious (better, smaller, shorter)",
+                "lhs": "ex2/ex1",
+                "miss": "as claim #3: the stop on dry asphalt is 0.72 of the changing roads'.",
+            },
+        ),
+        (
+            "compared to the changing roads the friction coefficient is kept at a relatively "
+            "high value on dry asphalt (Fig. 12.6 against Fig. 12.2): mean mu/mu* over the "
+            "braking, ex2/ex1",
+            lambda c: _case(c, "ex2", "mean_mu_over_peak") / _case(c, "ex1", "mean_mu_over_peak"),
+            {
+                "quote": _MORE,
+                "source": "ch. 12.3, Fig. 12.6",
+                "words": "more (an increase)",
+                "lhs": "ex2/ex1",
+            },
+        ),
     ]
     out = []
     for text, measure, meta in specs:
