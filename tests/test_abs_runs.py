@@ -76,7 +76,7 @@ def test_summary_schema_claims_and_outputs(runs, summ, tmp_path):
     text = json.dumps(finite_or_none(summ), allow_nan=False)
     back = json.loads(text)
     assert back["experiment"] == "ch12-abs"
-    assert len(back["claims"]) == 11  # ex1-rfpt was not run
+    assert len(back["claims"]) == 13  # ex1-rfpt was not run
 
     def claim(start):
         (c,) = [c for c in back["claims"] if c["claim"].startswith(start)]

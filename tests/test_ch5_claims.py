@@ -76,8 +76,13 @@ def test_chua_claims(chua):
     # the thesis's words: "far better" (C2/C1 <= 1/10), "better" (< 1), "similar performance
     # ... cannot be achieved" (> 4/3), "almost one straight line" (<= 1/10), and the two
     # things "reduced considerably" says (<= 1/2): the responses' differences, the error
-    assert [h for h, _ in _claims(chua)] == [True] * 6
+    # Fig. 5.6's caption "reduced significantly" (<= 1/2), "does not reach the results" of
+    # ch. 5.3 (> 4/3) and ch. 5.4's "a poorly adjusted controller combined with RFPT
+    # outperforms a well set controller" (C2(2)/C1(10) < 1)
+    assert [h for h, _ in _claims(chua)] == [True] * 9
     measured = [v for _, v in _claims(chua)]
+    assert measured[6] == measured[0] and measured[7] == measured[2]
+    assert measured[8] == pytest.approx(1.0 / measured[2], rel=1e-12)
     assert measured[0] == pytest.approx(c2["rms_e_vC2"] / c1["rms_e_vC2"], rel=1e-12)
     assert measured[4] == pytest.approx(
         c2["rms_response_error"] / c1["rms_response_error"], rel=1e-12
@@ -111,11 +116,14 @@ def test_fhn_short_horizon_ratios(fhn):
     # "to its one third" (1/4..4/9): 0.43 and 0.40 on this horizon; "almost one single line"
     # (<= 1/10) misses at 0.29; "better" (< 1) holds; #2, #3 are checks
     assert [holds[i] for i in (0, 1, 4, 5)] == [True, True, False, True]
-    assert [c["kind"] for c in fhn["claims"]] == ["thesis"] * 2 + ["check"] * 2 + ["thesis"] * 3
+    assert [c["kind"] for c in fhn["claims"]] == ["thesis"] * 2 + ["check"] * 2 + ["thesis"] * 4
     # "the error achieved by C1 is reduced when RFPT is used" (#6): the larger of the two
     # cases' C2/C1, so both must be below 1 (0.43 here; 1.36 without disturbance in full)
     assert fhn["claims"][6]["measured"] == pytest.approx(max(r.values()), rel=1e-12)
     assert holds[6] and fhn["claims"][6]["rule"] == "max C2/C1 < 1"
+    # ch. 5.4's "significantly increased" (#7): the same ratio, <= 1/2 (0.43 on this horizon)
+    assert fhn["claims"][7]["measured"] == fhn["claims"][6]["measured"]
+    assert holds[7] and fhn["claims"][7]["rule"] == "max C2/C1 ≤ 0.5"
 
 
 # ------------------------------------------------------------------------------ ch5-fhn-noise

@@ -88,7 +88,7 @@ def test_c2_does_not_fail(short):
 def test_summary_claims_match_metrics(short):
     summ = short[1]
     claims = summ["claims"]
-    assert len(claims) == len(EXP.claims) == 14
+    assert len(claims) == len(EXP.claims) == 17
     for c, pair in zip(claims, CLAIM_RATIOS, strict=False):
         assert c["measured"] == pytest.approx(_ratio(summ["controllers"], pair), rel=1e-12)
     # the thesis's words: C3/C6 >= 100 ("more than two orders"), 3/4 <= C5/C6 <= 4/3
@@ -102,6 +102,15 @@ def test_summary_claims_match_metrics(short):
     assert claims[13]["measured"] == claims[9]["measured"]
     assert claims[12]["quote"] != claims[4]["quote"] and claims[13]["quote"] != claims[9]["quote"]
     assert (claims[12]["rule"], claims[13]["rule"]) == ("C1/C3 < 1", "0.75 ≤ C5/C6 ≤ 1.333")
+    # Fig. 6.5's caption (#14): C1/C3 on the response error; the introduction's and ch. 6.3's
+    # C4 claims (#15, #16): #2's ratio under "better" (< 1) and "considerably" (<= 1/2)
+    resp = {c: summ["controllers"][c]["rms_response_error"] for c in ("C1", "C3")}
+    assert claims[14]["measured"] == pytest.approx(resp["C1"] / resp["C3"], rel=1e-12)
+    assert claims[15]["measured"] == claims[16]["measured"] == claims[2]["measured"]
+    assert (claims[15]["rule"], claims[16]["rule"]) == (
+        "C4/best of C5, C6 < 1",
+        "C4/best of C5, C6 ≤ 0.5",
+    )
 
 
 @pytest.mark.slow

@@ -149,7 +149,7 @@ def test_cart_claims_read_the_band():
     assert ch9._either(m(1.0, band, "wide"), "wide") == 1.0
     exp = get("ch9-flc-pendulum")
     texts = [c.claim for c in exp.claims]
-    assert len(texts) == len(set(texts)) == 16
+    assert len(texts) == len(set(texts)) == 19
     assert [c.rule for c in exp.claims[8:12]] == ["cart settled (1/0) = 1"] * 2 + [
         "cart settled (1/0) = 0"
     ] * 2
@@ -167,7 +167,7 @@ def test_caption_and_extreme_claims_measure_the_balancing_times():
         }
 
     exp = get("ch9-flc-pendulum")
-    fig7, fig9, intro, summ = exp.claims[12:]
+    fig7, fig9, intro, summ = exp.claims[12:16]
     # 15 deg: C1 20 s, C2 10 s; noise: C1 30 s, C2 10 s; 72 deg: C1 never, C2 50 s
     x = m({"C1": {"nominal": 20.0, "noise": 30.0, "wide": None},
            "C2": {"nominal": 10.0, "noise": 10.0, "wide": 50.0}})  # fmt: skip
@@ -185,6 +185,49 @@ def test_caption_and_extreme_claims_measure_the_balancing_times():
     assert intro.quote != summ.quote and intro.rule == summ.rule == (
         "(C1/C2 at 72 deg)/(C1/C2 at 15 deg) > 1"
     )
+
+
+def test_summary_claims_read_every_case_and_the_simple_ones():
+    """Ch. 9.1 "outperforms ... and significantly reduces the necessary balancing time": the
+    largest C2/C1 over the three cases, < 1 and <= 1/2; ch. 9.4 "in simple cases the RFPT can
+    bisect the balancing time": of the two 15 deg cases' C2/C1 the one farthest from 1/2, in
+    0.375 ... 0.667 only when both are."""
+
+    def m(bt):
+        return {
+            c: {"cases": {k: {"balancing_time_s": v} for k, v in cases.items()}}
+            for c, cases in bt.items()
+        }
+
+    outperforms, significantly, bisect = get("ch9-flc-pendulum").claims[16:]
+    assert outperforms.quote == significantly.quote  # one sentence, two claims
+    assert (outperforms.rule, significantly.rule, bisect.rule) == (
+        "max C2/C1 < 1",
+        "max C2/C1 ≤ 0.5",
+        "0.375 ≤ C2/C1 ≤ 0.6667",
+    )
+    # C2 halves both 15 deg cases, and balances at 72 deg where C1 never does (ratio 0)
+    x = m({"C1": {"nominal": 20.0, "noise": 30.0, "wide": None},
+           "C2": {"nominal": 10.0, "noise": 14.0, "wide": 50.0}})  # fmt: skip
+    assert significantly.measure(x) == pytest.approx(0.5)  # the nominal case
+    assert outperforms.holds(outperforms.measure(x)) and significantly.holds(0.5)
+    assert bisect.measure(x) == pytest.approx(14.0 / 30.0)  # the noise case, farther from 1/2
+    assert bisect.holds(bisect.measure(x))
+    # one simple case only 10 % faster: 'bisect' misses, 'outperforms' holds, 'significantly'
+    # misses
+    y = m({"C1": {"nominal": 20.0, "noise": 30.0, "wide": None},
+           "C2": {"nominal": 10.0, "noise": 27.0, "wide": 50.0}})  # fmt: skip
+    assert bisect.measure(y) == pytest.approx(0.9) and not bisect.holds(bisect.measure(y))
+    assert outperforms.holds(outperforms.measure(y))
+    assert not significantly.holds(significantly.measure(y))
+    # C2 never balances at 15 deg: inf, a miss; neither balances: nan, a miss
+    z = m({"C1": {"nominal": 20.0, "noise": None, "wide": 5.0},
+           "C2": {"nominal": None, "noise": None, "wide": 5.0}})  # fmt: skip
+    assert math.isnan(bisect.measure(z)) and not bisect.holds(bisect.measure(z))
+    assert math.isnan(outperforms.measure(z)) and not outperforms.holds(outperforms.measure(z))
+    w = m({"C1": {"nominal": 20.0, "noise": 30.0, "wide": 5.0},
+           "C2": {"nominal": None, "noise": 14.0, "wide": 5.0}})  # fmt: skip
+    assert bisect.measure(w) == math.inf and outperforms.measure(w) == math.inf
 
 
 def test_sensor_only_noise_keeps_the_waves_out_of_the_dynamics():

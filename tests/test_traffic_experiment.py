@@ -180,6 +180,13 @@ def test_error_stats_and_claims_logic():
     c2 = got["Ex1, approx: 10 s sampling reduces C2's error significantly"]
     assert c2["holds"] and c2["measured"] == pytest.approx(0.1 / 1.5)
     assert c2["kind"] == "check"  # the thesis samples at 10 s only in Ex2
+    # Fig. 11.7's caption: C1's "permanent error component" (the sign share) and "a slight
+    # increase" from the approximation (1 < C2-approx/C2-exact <= 4/3: 1.5 is more than slight)
+    shifted = got["Ex1: with C1 there is a permanent error component, strongly shifted"]
+    assert (shifted["holds"], shifted["measured"], shifted["kind"]) == (True, 1.0, "thesis")
+    slight = got["Ex1: the parameter approximation results in a slight increase in C2's error"]
+    assert slight["measured"] == pytest.approx(1.5) and not slight["holds"]
+    assert slight["rule"] == "1 < C2-approx/C2-exact ≤ 1.333"
 
 
 def test_cli_run_and_extend_outputs(short, tmp_path, capsys, monkeypatch):
