@@ -331,7 +331,6 @@ CLAIMS = (
         source="ch. 6.2, Fig. 6.5 (caption)",
         words="better / more accurate / improves / reduces / shorter",
         lhs="C1/C3",
-        miss="as for claim 8: C1's response error is the largest of the three without RFPT.",
     ),
     Claim(
         "the extra (second) controller gains additional tracking error reduction compared to "
