@@ -390,8 +390,8 @@ MORE_CLAIMS = (
         source="ch. 10.4, Figs. 10.3-10.6",
         words="significantly / considerably / obvious (better, smaller, shorter)",
         lhs="C2/C1 caused",
-        miss="the disturbance raises C2's cart error about as much as C1's (#4, #5: x1.18 "
-        "against x1.24).",
+        miss="the disturbance adds 0.70 as much to C2's cart error as to C1's (RMS x "
+        "disturbed/clean x1.18 against x1.24, #4, #5): less, but not half.",
     ),
     Claim(
         "... and the tracking errors are decreased by orders of magnitude (ch. 10.4): the "
@@ -425,7 +425,8 @@ MORE_CLAIMS = (
         source="ch. 10 (introduction), Figs. 10.3-10.6",
         words="significantly / considerably / obvious (better, smaller, shorter)",
         lhs="C2/C1 caused",
-        miss="the disturbance raises C2's cart error about as much as C1's (#4, #5).",
+        miss="the disturbance adds 0.70 as much to C2's cart error as to C1's (RMS x "
+        "disturbed/clean x1.18 against x1.24, #4, #5): less, but not half.",
     ),
     Claim(
         "RFPT reduces the error caused by the disturbing forces (ch. 10.1): " + _CAUSED,
