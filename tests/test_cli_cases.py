@@ -49,9 +49,10 @@ def test_summary_has_cases(chua_run):
     )
     assert s["params"]["kinematic"]["Lambda"] == 2.0  # the base parameters
     # every declared claim of the experiment (4 of ch. 5.3's text, then Figs. 5.5-5.6's
-    # "reduced considerably", which states two things), each evaluated once, in order
+    # "reduced considerably", which states two things, Fig. 5.6's caption, the second
+    # statement of "If Λ is increased ...", and ch. 5.4's), each evaluated once, in order
     declared = [c.quote for c in get("ch5-chua").claims]
-    assert len(declared) == 6
+    assert len(declared) == 9
     assert [c["quote"] for c in s["claims"]] == declared
 
 
