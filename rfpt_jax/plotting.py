@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from matplotlib import rcParams
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -45,8 +46,34 @@ def subplots(
 
 
 def close(fig: Figure) -> None:
-    """Release the figure's artists (nothing global to unregister)."""
-    fig.clear()
+    """Release the figure's artists (nothing global to unregister): its axes are removed, and
+    go with the figure once it is unreferenced.  ``fig.clear()`` would first reset each axes,
+    building its axis and ticks again only to drop them (a tenth of a sweep heatmap's time)."""
+    for ax in list(fig.axes):
+        fig.delaxes(ax)
+
+
+#: zlib level of :func:`save_tight`'s PNGs: 3 encodes a sweep heatmap in 0.03 s where the
+#: default 6 takes 0.05 s, for files 2-4 % larger (the pixels are the same)
+PNG_COMPRESS_LEVEL = 3
+
+
+def save_tight(fig: Figure, path: Any, dpi: float) -> None:
+    """``fig.savefig(path, dpi=dpi, bbox_inches="tight")`` as a PNG with the figure laid out
+    once.  ``savefig`` with a layout engine or a tight box draws the figure twice: once without
+    rendering (layout, every text and image) to find the box, then for the pixels.  Here the
+    layout engine runs once at ``dpi``, the tight box is measured on that layout (padded by
+    ``savefig.pad_inches``, as ``savefig`` pads it), and the figure is saved with that box and
+    the layout frozen: one draw.  The pixels are ``savefig``'s (``tests/test_plotting.py``)."""
+    fig.set_dpi(dpi)
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    renderer = canvas.get_renderer()
+    engine = fig.get_layout_engine()
+    if engine is not None and fig.axes:
+        engine.execute(fig)
+    box = fig.get_tightbbox(renderer).padded(rcParams["savefig.pad_inches"])
+    fig.set_layout_engine(None)  # frozen: savefig skips its draw without rendering
+    fig.savefig(path, dpi=dpi, bbox_inches=box, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
 def envelope_points(t: np.ndarray, y: np.ndarray, columns: int) -> tuple[np.ndarray, np.ndarray]:

@@ -6,13 +6,14 @@ dask (issue 26: those three cost about a second of a report that draws four heat
 attributes) as ``Dataset.to_zarr(compute=False)`` writes it from lazy arrays;
 ``tests/test_sweep_arrays.py`` compares its metadata and files with xarray's.
 
-:func:`open_store` reads every array of a zarr (format 2) store written by xarray: the
-dimension names from ``_ARRAY_DIMENSIONS``, the non-dimension coordinates from the
-``coordinates`` attributes, and the values decoded as xarray decodes them (a fill value masks
-to NaN; the stores hold floats with a NaN fill, booleans, fixed-width strings and integer
-indices).  ``tests/test_sweep_arrays.py`` checks it against ``xarray.open_zarr`` variable by
-variable.  Selection (:meth:`Frame.sel`, :meth:`Var.sel`) is by coordinate value, one value
-per named dimension, as ``Dataset.sel`` with scalars.
+:func:`open_store` (:func:`read_store`, then :func:`frame`) reads every array of a zarr
+(format 2) store written by xarray: the dimension names from ``_ARRAY_DIMENSIONS``, the
+non-dimension coordinates from the ``coordinates`` attributes, and the values decoded as
+xarray decodes them (a fill value masks to NaN; the stores hold floats with a NaN fill,
+booleans, fixed-width strings and integer indices).  ``tests/test_sweep_arrays.py`` checks
+it against ``xarray.open_zarr`` variable by variable.  Selection (:meth:`Frame.sel`,
+:meth:`Var.sel`) is by coordinate value, one value per named dimension, as ``Dataset.sel``
+with scalars.
 """
 
 from __future__ import annotations
@@ -172,11 +173,9 @@ class Frame:
         return Frame(data, coords, self.attrs)
 
 
-def _decode(array: Any) -> np.ndarray:
-    """The array's values as xarray decodes them: where a numeric array equals its fill
-    value, NaN (integers become floats, as xarray's masking makes them)."""
-    values = np.asarray(array[...])
-    fill = array.fill_value
+def _decode(values: np.ndarray, fill: Any) -> np.ndarray:
+    """An array's values (as stored) as xarray decodes them: where a numeric array equals its
+    fill value, NaN (integers become floats, as xarray's masking makes them)."""
     if fill is None or values.dtype.kind not in "iuf":
         return values
     if values.dtype.kind == "f" and np.isnan(fill):
@@ -229,10 +228,20 @@ def create_store(
     zarr.consolidate_metadata(str(path))
 
 
-def open_store(store: str | Path) -> Frame:
-    """Every array of the zarr store ``store`` (written by xarray's ``to_zarr``, format 2)."""
+def read_store(store: str | Path) -> tuple[Any, dict[str, np.ndarray]]:
+    """``(group, stored)``: the open zarr group of ``store`` (attributes, shapes, chunks) and
+    every array in it, whole and as stored (a fill value as it is: what the done-markers of
+    :mod:`rfpt_jax.sweep.markers` hash), each chunk read once.  :func:`frame` decodes them and
+    :func:`rfpt_jax.sweep.report.check_markers` verifies them, so ``rfpt report`` reads its store
+    once."""
     group = zarr.open_group(str(store), mode="r")
-    arrays = {str(k): group[k] for k in group.array_keys()}
+    return group, {str(k): np.asarray(group[k][...]) for k in group.array_keys()}
+
+
+def frame(group: Any, stored: Mapping[str, np.ndarray]) -> Frame:
+    """The :class:`Frame` of a store read by :func:`read_store` (its ``group`` and ``stored``
+    arrays): dimension names, coordinates, attributes and decoded values."""
+    arrays = {k: group[k] for k in stored}
     dims = {k: list(a.attrs.get(DIMS_ATTR, [])) for k, a in arrays.items()}
     coord_names = {d for ds in dims.values() for d in ds} & arrays.keys()
     for a in (*arrays.values(), group):
@@ -240,6 +249,12 @@ def open_store(store: str | Path) -> Frame:
     data, coords = {}, {}
     for k, a in arrays.items():
         attrs = {n: v for n, v in a.attrs.items() if n not in (DIMS_ATTR, "coordinates")}
-        (coords if k in coord_names else data)[k] = Var(dims[k], _decode(a), attrs)
+        values = _decode(stored[k], a.fill_value)
+        (coords if k in coord_names else data)[k] = Var(dims[k], values, attrs)
     attrs = {k: v for k, v in group.attrs.items() if k != "coordinates"}
     return Frame(data, coords, attrs)
+
+
+def open_store(store: str | Path) -> Frame:
+    """Every array of the zarr store ``store`` (written by xarray's ``to_zarr``, format 2)."""
+    return frame(*read_store(store))

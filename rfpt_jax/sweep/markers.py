@@ -95,26 +95,34 @@ def block_record(arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
 
 def store_arrays(group) -> dict[str, np.ndarray]:
     """Every array of a zarr group (data and coordinates, the draws of an ``[uncertainty]``
-    sweep among them), whole, by sorted name."""
-    return {str(v): np.ascontiguousarray(group[v][...]) for v in sorted(group.array_keys())}
+    sweep among them), whole, by sorted name (``group``: or its arrays already read)."""
+    names = group.keys() if isinstance(group, Mapping) else group.array_keys()
+    return {str(v): np.ascontiguousarray(group[v][...]) for v in sorted(names)}
 
 
 def store_record(group) -> dict[str, Any]:
     """The done-marker of a whole derived store (``DIR/results.zarr`` of an ``[uncertainty]``
-    sweep): :func:`block_record` of every array (:func:`store_arrays`), with their names."""
+    sweep): :func:`block_record` of every array (:func:`store_arrays`), with their names.
+    ``group``: a zarr group, or its arrays already read whole (a mapping of name to array)."""
     arrays = store_arrays(group)
     return {"variables": list(arrays), **block_record(arrays)}
 
 
-def check_store(store: Path, mark: Path) -> str | None:
+def check_store(
+    store: Path, mark: Path, stored: Mapping[str, np.ndarray] | None = None
+) -> str | None:
     """``None`` if the whole ``store`` matches its :func:`store_record` marker ``mark``, else
-    what is wrong (a missing or unreadable marker or store, an array added, lost or changed)."""
+    what is wrong (a missing or unreadable marker or store, an array added, lost or changed).
+    ``stored``: every array of ``store``, already read whole as stored (``rfpt report``'s one
+    read, :func:`rfpt_jax.sweep.arrays.read_store`); default: read from ``store``."""
     try:
         recorded = json.loads(mark.read_text())
     except Exception as e:  # missing or unreadable marker
         return "no done-marker" if isinstance(e, FileNotFoundError) else "unreadable done-marker"
     try:
-        found = store_record(zarr.open_group(str(store), mode="r"))
+        found = store_record(
+            stored if stored is not None else zarr.open_group(str(store), mode="r")
+        )
     except Exception as e:  # a store, array or chunk that does not read (zarr, blosc, OS)
         return f"unreadable ({type(e).__name__})"
     if found == recorded:
@@ -134,7 +142,8 @@ def verify_block(mark: Path, group, names: Sequence[str], sl: tuple[slice, ...])
 
 def _check_block(mark: Path, group, names: Sequence[str], sl: tuple[slice, ...]) -> str | None:
     """``None`` if block ``sl`` matches its marker, else what is wrong with it, naming the
-    variable where the marker or the read tells which."""
+    variable where the marker or the read tells which (``group``: a zarr group, or its arrays
+    already read whole)."""
     try:
         recorded = json.loads(mark.read_text())
     except Exception as e:  # missing or unreadable marker
@@ -161,18 +170,27 @@ def _check_block(mark: Path, group, names: Sequence[str], sl: tuple[slice, ...])
 
 
 def damaged_blocks(
-    store: Path, marks: Path, names: Sequence[str], block: Sequence[int] | None = None
+    store: Path,
+    marks: Path,
+    names: Sequence[str],
+    block: Sequence[int] | None = None,
+    *,
+    group: Any = None,
+    stored: Mapping[str, np.ndarray] | None = None,
 ) -> list[str]:
     """``"<block id> (<what>)"`` for every block of ``store`` (a zarr store of a sweep) that
     does not match its marker in ``marks``, in C order; empty if every one does.  ``block``:
     the block shape (default: the chunks of the store's first variable, which are the
-    blocks)."""
-    group = zarr.open_group(str(store), mode="r")
+    blocks).  ``group``: ``store`` already open; ``stored``: its arrays already read whole as
+    stored (``rfpt report``'s one read, :func:`rfpt_jax.sweep.arrays.read_store`), each block
+    then checked on its slice of them instead of read again."""
+    group = group if group is not None else zarr.open_group(str(store), mode="r")
     shape = tuple(group[names[0]].shape)
     block = tuple(block) if block is not None else tuple(group[names[0]].chunks)
+    source = stored if stored is not None else group
     out = []
     for sl in blocks(shape, block):
-        what = _check_block(mark_path(marks, sl), group, names, sl)
+        what = _check_block(mark_path(marks, sl), source, names, sl)
         if what is not None:
             out.append(f"{block_id(sl)} ({what})")
     return out

@@ -136,6 +136,12 @@ def boundary_var(ds) -> tuple[str, str]:
     return next((v, label) for v, label in BOUNDARIES if v in ds)
 
 
+#: every map's image, one grid point a block of pixels: ``interpolation="none"`` is drawn by Agg
+#: as nearest-neighbour sampling, which the default ("auto") also chooses for an image enlarged
+#: more than 3 times, without that choice's extra passes (half an image's draw; the same pixels)
+IMAGE = {"origin": "lower", "aspect": "auto", "interpolation": "none"}
+
+
 def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=None) -> None:
     dims = list(ds.stability.dims)[:2]
     contour_var, contour_label = boundary_var(ds)
@@ -159,7 +165,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
         if var == "stability":
             names, xs, ys = _panel_2d(sub.stability, dims, labels)
             z = np.vectorize(lambda s: codes.get(s, np.nan), otypes=[float])(names)
-            image = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, norm=norm)
+            image = ax.imshow(z, cmap=cmap, norm=norm, **IMAGE)
         else:
             vals, xs, ys = _panel_2d(sub[var], dims, labels)
             vals = np.asarray(vals, dtype=float)
@@ -169,13 +175,13 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
             div = np.asarray(div, dtype=bool)
             vals = np.where(np.isfinite(vals), vals, np.nan)
             z = np.log10(np.where(vals > 0, vals, np.nan)) if log else vals
-            image = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis_r")
+            image = ax.imshow(z, cmap="viridis_r", **IMAGE)
             if np.isfinite(z).any():
                 image.set_clim(np.nanmin(z), np.nanmax(z))
             if div.any():
                 drew_div = True
                 grey = ListedColormap([CLASS_COLORS["diverged"]])
-                ax.imshow(np.where(div, 1.0, np.nan), origin="lower", aspect="auto", cmap=grey)
+                ax.imshow(np.where(div, 1.0, np.nan), cmap=grey, **IMAGE)
             drew_blank |= bool((~np.isfinite(z) & ~div).any())
         contractive, _, _ = _panel_2d(sub[contour_var], dims, labels)
         c = np.asarray(contractive, dtype=float)
@@ -233,7 +239,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
             fig.legend(handles=boundary, loc="outside lower center", fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=11)
     with atomic_file(path) as tmp:  # a killed report leaves no half-written figure
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        plotting.save_tight(fig, tmp, 110)
     plotting.close(fig)
 
 
@@ -300,7 +306,7 @@ def _stable_area_figure(ds, path: Path, title: str, dim: str = MISMATCH) -> dict
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
     with atomic_file(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        plotting.save_tight(fig, tmp, 110)
     plotting.close(fig)
     return areas
 
@@ -378,36 +384,43 @@ def _marked_vars(directory: Path, meta: Mapping[str, Any], group) -> list[str]:
     return names
 
 
-def check_markers(directory: Path) -> None:
+#: ``(group, stored)`` of a store read whole (:func:`rfpt_jax.sweep.arrays.read_store`)
+Read = tuple[Any, Mapping[str, np.ndarray]]
+
+
+def check_markers(directory: Path, read: Read | None = None) -> None:
     """Verify every block of the sweep in ``directory`` against its done-marker, as the
     sweep's resume does (:func:`rfpt_jax.sweep.markers.damaged_blocks`): the store of a plain
     sweep, ``samples.zarr`` of an ``[uncertainty]`` sweep, every part and refinement level of
-    a composite one.  A damaged store is refused in one line naming the blocks."""
+    a composite one.  A damaged store is refused in one line naming the blocks.  ``read``:
+    ``directory/results.zarr`` as :func:`rfpt_jax.sweep.arrays.read_store` read it (the
+    report's one read of its store), verified on those arrays instead of read again."""
     meta = _read_meta(directory)
     uncertain = isinstance(meta.get("config"), dict) and "uncertainty" in meta["config"]
     if uncertain:  # the reduced (or assembled) results.zarr: one marker over every array
-        _check_summary(directory)
+        _check_summary(directory, read)
     elif meta.get("parts"):  # the assembly: one marker over the whole store
         if not meta.get("variables"):
             raise ReportError(
                 f"{str(directory / 'results.zarr')!r} was assembled before rfpt marked its "
                 "assembly; re-run `rfpt sweep` with the same --out to assemble and mark it"
             )
-        _check_store(directory / "results.zarr", directory, meta, whole=True)
+        _check_store(directory / "results.zarr", directory, meta, whole=True, read=read)
     for d in _plan_dirs(directory, meta):
         sub = _read_meta(d) if d != directory else meta
         config = sub.get("config") if isinstance(sub.get("config"), dict) else {}
         store = d / ("samples.zarr" if "uncertainty" in config else "results.zarr")
-        _check_store(store, d, sub)
+        _check_store(store, d, sub, read=read if store == directory / "results.zarr" else None)
         if "uncertainty" in config and d != directory and d.parent.name != "levels":
             _check_summary(d)  # a part's own reduction
 
 
-def _check_summary(d: Path) -> None:
+def _check_summary(d: Path, read: Read | None = None) -> None:
     """Refuse ``d/results.zarr`` of an ``[uncertainty]`` sweep in one line unless it matches
-    its done-marker ``d/results_done.json`` (:func:`rfpt_jax.sweep.markers.check_store`)."""
+    its done-marker ``d/results_done.json`` (:func:`rfpt_jax.sweep.markers.check_store`;
+    ``read``: that store already read, :func:`check_markers`)."""
     store = d / "results.zarr"
-    what = markers.check_store(store, d / markers.SUMMARY_MARK)
+    what = markers.check_store(store, d / markers.SUMMARY_MARK, read[1] if read else None)
     if what is not None:
         raise ReportError(
             f"{str(store)!r} does not match its done-marker ({what}); re-run `rfpt sweep` "
@@ -415,14 +428,20 @@ def _check_summary(d: Path) -> None:
         )
 
 
-def _check_store(store: Path, d: Path, meta: Mapping[str, Any], *, whole: bool = False) -> None:
+def _check_store(
+    store: Path, d: Path, meta: Mapping[str, Any], *, whole: bool = False,
+    read: Read | None = None,
+) -> None:  # fmt: skip
     """Refuse ``store`` (a plan's, in ``d``) in one line if a block differs from its marker;
-    ``whole``: one block, the whole store (a composite sweep's assembly)."""
+    ``whole``: one block, the whole store (a composite sweep's assembly); ``read``: the store
+    already read (:func:`check_markers`)."""
     try:
-        group = zarr.open_group(str(store), mode="r")
+        group, stored = read if read is not None else (zarr.open_group(str(store), mode="r"), None)
         names = _marked_vars(d, meta, group)
         block = group[names[0]].shape if whole else meta.get("block")
-        bad = markers.damaged_blocks(store, d / markers.MARKS, names, block)
+        bad = markers.damaged_blocks(
+            store, d / markers.MARKS, names, block, group=group, stored=stored
+        )
     except ReportError:
         raise
     except Exception as e:  # a store or array that does not open
@@ -455,7 +474,8 @@ def write_report(directory: str | Path) -> Path:
     if not store.exists():
         raise ReportError(f"{str(directory)!r} holds no sweep (no results.zarr)")
     try:
-        ds = arrays.open_store(store)  # numpy arrays: no xarray, pandas or dask imported
+        read = arrays.read_store(store)  # every chunk once, verified and decoded from memory
+        ds = arrays.frame(*read)  # numpy arrays: no xarray, pandas or dask imported
         for key in ("experiment", "controller", "window", "config", "horizon", "tolerance"):
             if key not in ds.attrs:
                 raise KeyError(f"attribute {key!r} missing")
@@ -475,7 +495,7 @@ def write_report(directory: str | Path) -> Path:
         raise ReportError(
             f"the sweep in {str(directory)!r} is incomplete; re-run `rfpt sweep` to finish it"
         )
-    check_markers(directory)
+    check_markers(directory, read)
     if "samples" in ds.attrs:
         return _uncertainty_report(ds, directory)
     missing = int((ds.stability.values == "").sum())
@@ -633,7 +653,7 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
         sub = ds.sel(sel) if sel else ds
         z, xs, ys = _panel_2d(sub.p_converged, dims, labels)
         z = np.asarray(z, dtype=float)
-        image = ax.imshow(z, origin="lower", aspect="auto", cmap="RdYlGn", vmin=0.0, vmax=1.0)
+        image = ax.imshow(z, cmap="RdYlGn", vmin=0.0, vmax=1.0, **IMAGE)
         lo, _, _ = _panel_2d(sub.p_converged_lo, dims, labels)
         if z.shape[0] > 1 and z.shape[1] > 1:
             for field, style in ((z, "-"), (np.asarray(lo, dtype=float), "--")):
@@ -658,7 +678,7 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
         fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=11)
     with atomic_file(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        plotting.save_tight(fig, tmp, 110)
     plotting.close(fig)
 
 
@@ -741,7 +761,7 @@ def _robust_area_figure(ns, shares, path: Path, title: str, level: float) -> Non
     ax.grid(alpha=0.3)
     ax.set_title(title, fontsize=10)
     with atomic_file(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        plotting.save_tight(fig, tmp, 110)
     plotting.close(fig)
 
 
