@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from PIL import Image
 
+from rfpt_jax import plotting
 from rfpt_jax.plotting import envelope_points
 
 
@@ -34,3 +38,39 @@ def test_short_series_come_back_unchanged():
     tt, yy = envelope_points(t, y, 5)
     np.testing.assert_array_equal(tt, t)
     np.testing.assert_array_equal(yy, y)
+
+
+def _heatmap_like():
+    """A figure laid out as a sweep report's heatmaps: three image panels with rotated tick
+    labels, a colorbar, a figure legend outside the axes and a suptitle."""
+    rng = np.random.default_rng(1)
+    fig, axes = plotting.subplots(1, 3, figsize=(12.0, 4.0), squeeze=False, layout="constrained")
+    image = None
+    for k, ax in enumerate(axes.flat):
+        image = ax.imshow(rng.random((6, 25)), origin="lower", aspect="auto")
+        ax.set_xticks(range(0, 25, 2), [f"{10.0 ** (k - 4 + i / 6):.3g}" for i in range(13)],
+                      rotation=45, ha="right", fontsize=8)  # fmt: skip
+        ax.set_xlabel("rfpt.A")
+        ax.set_ylabel("rfpt.K")
+        ax.set_title(f"facet {k}", fontsize=9)
+    fig.colorbar(image, ax=axes, shrink=0.8, label="log10 rms")
+    fig.legend(handles=[Line2D([], [], ls="--", label="boundary")], loc="outside lower center")
+    fig.suptitle("a sweep", fontsize=11)
+    return fig
+
+
+def test_save_tight_draws_once_the_pixels_of_savefig_tight(tmp_path, monkeypatch):
+    """``plotting.save_tight`` lays the figure out once and draws it once, and its PNG has the
+    size and pixels of ``savefig(bbox_inches="tight")`` (issue 26)."""
+    plotting.subplots(1, 1)[0].savefig(tmp_path / "warm.png")  # fonts loaded before counting
+    ref = _heatmap_like()
+    ref.savefig(tmp_path / "ref.png", dpi=110, bbox_inches="tight")
+    draws = []
+    draw = Figure.draw
+    monkeypatch.setattr(Figure, "draw", lambda self, r: draws.append(1) or draw(self, r))
+    plotting.save_tight(_heatmap_like(), tmp_path / "once.png", 110)
+    assert len(draws) == 1
+    a = np.asarray(Image.open(tmp_path / "ref.png"), dtype=int)
+    b = np.asarray(Image.open(tmp_path / "once.png"), dtype=int)
+    assert a.shape == b.shape
+    assert np.mean(np.abs(a - b).max(axis=-1) > 25) <= 1e-3
