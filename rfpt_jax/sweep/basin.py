@@ -128,6 +128,6 @@ def basin_figure(
                frameon=False)  # fmt: skip
     fig.suptitle(title, fontsize=11)
     with atomic_file(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        plotting.save_tight(fig, tmp, 110)
     plotting.close(fig)
     return chosen

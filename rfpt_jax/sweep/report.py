@@ -136,12 +136,6 @@ def boundary_var(ds) -> tuple[str, str]:
     return next((v, label) for v, label in BOUNDARIES if v in ds)
 
 
-#: every map's image, one grid point a block of pixels: ``interpolation="none"`` is drawn by Agg
-#: as nearest-neighbour sampling, which the default ("auto") also chooses for an image enlarged
-#: more than 3 times, without that choice's extra passes (half an image's draw; the same pixels)
-IMAGE = {"origin": "lower", "aspect": "auto", "interpolation": "none"}
-
-
 def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=None) -> None:
     dims = list(ds.stability.dims)[:2]
     contour_var, contour_label = boundary_var(ds)
@@ -165,7 +159,7 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
         if var == "stability":
             names, xs, ys = _panel_2d(sub.stability, dims, labels)
             z = np.vectorize(lambda s: codes.get(s, np.nan), otypes=[float])(names)
-            image = ax.imshow(z, cmap=cmap, norm=norm, **IMAGE)
+            image = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, norm=norm)
         else:
             vals, xs, ys = _panel_2d(sub[var], dims, labels)
             vals = np.asarray(vals, dtype=float)
@@ -175,13 +169,13 @@ def _heatmaps(ds, var: str, path: Path, title: str, *, log: bool = True, labels=
             div = np.asarray(div, dtype=bool)
             vals = np.where(np.isfinite(vals), vals, np.nan)
             z = np.log10(np.where(vals > 0, vals, np.nan)) if log else vals
-            image = ax.imshow(z, cmap="viridis_r", **IMAGE)
+            image = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis_r")
             if np.isfinite(z).any():
                 image.set_clim(np.nanmin(z), np.nanmax(z))
             if div.any():
                 drew_div = True
                 grey = ListedColormap([CLASS_COLORS["diverged"]])
-                ax.imshow(np.where(div, 1.0, np.nan), cmap=grey, **IMAGE)
+                ax.imshow(np.where(div, 1.0, np.nan), origin="lower", aspect="auto", cmap=grey)
             drew_blank |= bool((~np.isfinite(z) & ~div).any())
         contractive, _, _ = _panel_2d(sub[contour_var], dims, labels)
         c = np.asarray(contractive, dtype=float)
@@ -653,7 +647,7 @@ def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
         sub = ds.sel(sel) if sel else ds
         z, xs, ys = _panel_2d(sub.p_converged, dims, labels)
         z = np.asarray(z, dtype=float)
-        image = ax.imshow(z, cmap="RdYlGn", vmin=0.0, vmax=1.0, **IMAGE)
+        image = ax.imshow(z, origin="lower", aspect="auto", cmap="RdYlGn", vmin=0.0, vmax=1.0)
         lo, _, _ = _panel_2d(sub.p_converged_lo, dims, labels)
         if z.shape[0] > 1 and z.shape[1] > 1:
             for field, style in ((z, "-"), (np.asarray(lo, dtype=float), "--")):
