@@ -456,7 +456,7 @@ def test_rerun_of_a_complete_sweep_keeps_its_timings(reference, tmp_path):
     "where,patch",
     [
         # setup: after sweep.json, before the store is in place
-        ("setup", "store.arrays.zarr.consolidate_metadata = kill"),
+        ("setup", "store.zarr.consolidate_metadata = kill"),  # in create_store
         # compute: the second block's simulation
         (
             "compute",

@@ -1,7 +1,8 @@
 """The reduction of an ``[uncertainty]`` sweep over its samples (issue #27): the per-sample
 store ``DIR/samples.zarr`` into ``DIR/results.zarr`` (``p_<class>`` with Wilson intervals, RMS
-quantiles).  It works on ``xarray.Dataset`` objects, so it is the one module of a sweep that
-imports xarray (and pandas); a plain sweep never loads it (issue 26, ``docs/engine.md``)."""
+quantiles).  It works on ``xarray.Dataset`` objects, so it imports xarray (and pandas), as
+only :mod:`rfpt_jax.sweep.atlas` does besides; a plain sweep loads neither (issue 26,
+``docs/engine.md``)."""
 
 from __future__ import annotations
 

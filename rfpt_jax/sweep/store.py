@@ -38,8 +38,8 @@ from zarr.core.sync import sync as zarr_sync
 
 from rfpt_jax import sweep as package  # the reduction on first use (rfpt_jax.lazy)
 from rfpt_jax.outputs import MARKER, check_target, marker_command, write_json, write_marker
-from rfpt_jax.sweep import arrays
 from rfpt_jax.sweep import identity as sweep_identity
+from rfpt_jax.sweep.arrays import create_store
 from rfpt_jax.sweep.config import SweepConfig, SweepConfigError
 from rfpt_jax.sweep.dims import SAMPLE
 from rfpt_jax.sweep.engine import block_columns
@@ -405,7 +405,7 @@ def prepare(
         attrs = {"complete": False, **store_attrs(cfg, cfg.controller)}
         _remove_store_temporaries(plan.store)
         tmp = _temporary(plan.store)
-        arrays.create_store(tmp, coords, variables, block, attrs)
+        create_store(tmp, coords, variables, block, attrs)
         os.replace(tmp, plan.store)
     if not plan.marks.is_dir():
         if not fresh:  # the data may be there, but nothing vouches for it
