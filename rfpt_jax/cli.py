@@ -210,9 +210,12 @@ def cmd_list() -> int:
 def _start_jax() -> None:
     """What every command that simulates sets first: float64 (importing rfpt_jax did already;
     kept for a caller that turned it off) and the persistent compilation cache (a second
-    identical run or sweep skips XLA compilation)."""
-    precision.enable_x64()
-    compile_cache.enable_compilation_cache(warn=_warn)  # faults: one warning line
+    identical run or sweep skips XLA compilation).  JAX is first imported here, with Ctrl-C
+    deferred to the end of it (:func:`rfpt_jax.interrupts.deferred`: an interrupt inside
+    jaxlib's initialisation aborts the process)."""
+    with interrupts.deferred():
+        precision.enable_x64()
+        compile_cache.enable_compilation_cache(warn=_warn)  # faults: one warning line
 
 
 def cmd_run(args: argparse.Namespace) -> int:

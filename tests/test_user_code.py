@@ -428,6 +428,35 @@ def test_a_swallowed_ctrl_c_is_raised_again():
         signal.signal(signal.SIGINT, previous)
 
 
+def test_a_ctrl_c_inside_deferred_waits_for_the_block_to_end():
+    """``interrupts.deferred`` (around JAX's import at a command's start, where an interrupt in
+    jaxlib's nanobind initialisation aborts the process): in a fresh process, SIGINT sent inside
+    the block raises nothing there, and raises ``KeyboardInterrupt`` as the block ends, also
+    with JAX imported inside it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal, time\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "from rfpt_jax import interrupts\n"
+        "reached = []\n"
+        "try:\n"
+        "    with interrupts.deferred():\n"
+        "        os.kill(os.getpid(), signal.SIGINT)\n"
+        "        time.sleep(0.2)  # an undeferred SIGINT raises here\n"
+        "        import jax.numpy\n"
+        "        reached.append('inside')\n"
+        "    reached.append('after')\n"
+        "except KeyboardInterrupt:\n"
+        "    reached.append('interrupted')\n"
+        "print(reached, signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("\n")[0] == "['inside', 'interrupted'] False"
+
+
 TUNE = """
 experiment = "ch6-duffing"
 controller = "C6"
