@@ -28,9 +28,8 @@ from matplotlib.lines import Line2D
 from rfpt_jax import plotting
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
-from rfpt_jax.sweep.dims import CONTROLLER_DIM
+from rfpt_jax.sweep.dims import CONTROLLER_DIM, SAMPLE
 
-SAMPLE_DIM = "sample"
 PREFIX = "initial_state."
 #: a grid of at most this many points is drawn whole (one facet per point and controller)
 MAX_POINTS = 4
@@ -41,14 +40,14 @@ def basin_paths(ds) -> list[str]:
     ``sample``) in the config's order (``attrs["sampled_paths"]``; a store read back lists
     its coordinates alphabetically, which is the order for a store without it)."""
     order = [str(c) for c in ds.attrs.get("sampled_paths", ())]
-    stored = sorted(str(c) for c in ds.coords if ds.coords[c].dims == (SAMPLE_DIM,))
+    stored = sorted(str(c) for c in ds.coords if ds.coords[c].dims == (SAMPLE,))
     ordered = [c for c in order if c in stored] + [c for c in stored if c not in order]
     return [c for c in ordered if c.startswith(PREFIX)]
 
 
 def has_basin(ds) -> bool:
     """A basin picture can be drawn: kept per-sample classes and two initial-state paths."""
-    return "stability" in ds and SAMPLE_DIM in ds.stability.dims and len(basin_paths(ds)) >= 2
+    return "stability" in ds and SAMPLE in ds.stability.dims and len(basin_paths(ds)) >= 2
 
 
 def whole_grid(ds) -> bool:

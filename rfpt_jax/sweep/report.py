@@ -44,7 +44,7 @@ from rfpt_jax.experiments.registry import ExperimentError, info
 from rfpt_jax.outputs import atomic_file
 from rfpt_jax.stability import CLASSES
 from rfpt_jax.sweep import arrays, basin, markers
-from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH, SETTING_AXES
+from rfpt_jax.sweep.dims import CONTROLLER_DIM, MISMATCH, SAMPLE, SETTING_AXES
 
 CLASS_COLORS = {
     "converged": "#1a9850",
@@ -626,8 +626,6 @@ versions: {html.escape(json.dumps(ds.attrs.get("versions", {})))}</pre>
 
 # ------------------------------------------------------------------------------ uncertainty
 
-SAMPLE_DIM = "sample"
-
 
 def _probability_maps(ds, path: Path, title: str, level: float, labels) -> None:
     """``p_converged`` over the first two grid axes, faceted over the others (``controller``
@@ -681,7 +679,7 @@ def robust_area(ds, level: float) -> tuple[np.ndarray, np.ndarray]:
     the first ``n`` samples, ``n = 1, 2, 4, ..., N`` (needs the kept per-sample ``stability``).
     Shapes: both ``(k,)``."""
     conv = np.asarray(ds.stability.values == "converged")
-    axis = ds.stability.dims.index(SAMPLE_DIM)
+    axis = ds.stability.dims.index(SAMPLE)
     total = conv.shape[axis]
     ns = sorted({min(2**k, total) for k in range(int(np.ceil(np.log2(total))) + 1)})
     share = [
@@ -775,7 +773,7 @@ def _uncertainty_report(ds, directory: Path) -> Path:
         f"{who}: probability of convergence over {n} draws", level, labels,
     )  # fmt: skip
     area = ""
-    if "stability" in ds and SAMPLE_DIM in ds.stability.dims:
+    if "stability" in ds and SAMPLE in ds.stability.dims:
         ns, shares = robust_areas(ds, level)
         _robust_area_figure(
             ns, shares, directory / "robust_area.png",
@@ -809,7 +807,7 @@ def _uncertainty_report(ds, directory: Path) -> Path:
     area = _p_table(ds) + area
     shares_p = _p_share(ds, level)
     share_text = "; ".join(f"{html.escape(c)}: {100 * v:.1f} %" for c, v in shares_p.items())
-    draws = [c for c in ds.coords if c != SAMPLE_DIM and ds.coords[c].dims == (SAMPLE_DIM,)]
+    draws = [c for c in ds.coords if c != SAMPLE and ds.coords[c].dims == (SAMPLE,)]
     rows_d = "".join(
         f"<tr><td>{html.escape(c)}</td>"
         f"<td>{html.escape(str(ds.coords[c].attrs.get('distribution', '')))}</td>"

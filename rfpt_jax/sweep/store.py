@@ -8,8 +8,8 @@ its path as written in the config), the in-loop metrics as data variables, ``sta
 and timings in ``attrs`` (``attrs["complete"]`` is true only when every block is in).  Under
 ``[uncertainty]`` the blocks fill ``DIR/samples.zarr`` (the grid, then ``sample``) and the
 complete sweep is reduced into ``DIR/results.zarr``
-(:func:`rfpt_jax.sweep.reduction.write_summary`, which is the one part of a sweep that imports
-xarray, on first use).
+(:func:`rfpt_jax.sweep.reduction.write_summary`, loaded on first use: with the composite sweeps
+of :mod:`rfpt_jax.sweep.atlas` the only parts of a sweep that import xarray).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ POINT_DIM = "point"
 
 
 def _layout(
-    cfg: SweepConfig, exp, block: Sequence[int], points: np.ndarray | None = None
+    cfg: SweepConfig, points: np.ndarray | None = None
 ) -> tuple[dict[str, tuple], dict[str, tuple]]:
     """The result's layout for :func:`rfpt_jax.sweep.arrays.create_store`: its coordinates
     and its variables (dims, dtype, fill), so setup writes the coordinates and the metadata
@@ -85,7 +85,7 @@ def _layout(
         dims = [POINT_DIM]
         coords = {"index": (POINT_DIM, np.asarray(points, dtype=np.int64))}
     variables = {}
-    for v in var_names(exp.error_names, exp.final_metric_names, theory=cfg.theory):
+    for v in _result_vars(cfg):
         if is_bool_var(v):
             variables[v] = (dims, np.dtype(bool), None)
         elif v == "stability":
@@ -401,7 +401,7 @@ def prepare(
             log(f"{str(plan.store)!r} is missing or unreadable: recomputing all blocks")
         _remove(plan.store)
         _remove(plan.marks)
-        coords, variables = _layout(cfg, cfg.exp, block, points)
+        coords, variables = _layout(cfg, points)
         attrs = {"complete": False, **store_attrs(cfg, cfg.controller)}
         _remove_store_temporaries(plan.store)
         tmp = _temporary(plan.store)
