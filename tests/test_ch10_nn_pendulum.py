@@ -63,7 +63,7 @@ def test_tracks_and_rfpt_cuts_response_error(runs):
 
 def test_closed_loop_gradient_wrt_weights():
     loss, w = ch10.loop_loss(horizon=2.5)
-    v, g = jax.value_and_grad(loss)(w)
+    v, g = jax.jit(jax.value_and_grad(loss))(w)  # one program, not one kernel per operation
     assert np.isfinite(float(v))
     leaves = jax.tree.leaves(g)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in leaves)

@@ -6,8 +6,10 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
+import jax
 from jax._src.compilation_cache import decompress_executable
 
 from rfpt_jax.compile_cache import ENV, cache_dir
@@ -26,8 +28,14 @@ def test_cache_dir_resolution(monkeypatch, tmp_path):
     assert cache_dir() == Path.home() / ".cache" / "rfpt_jax" / "jax"
 
 
-def test_the_suite_runs_without_the_cache():
-    assert os.environ.get(ENV) == "off"  # tests/conftest.py: no user cache is read or written
+def test_the_suite_compiles_into_a_fresh_cache_of_its_own():
+    """tests/conftest.py: one temporary cache per test run, never a user's; the in-process
+    tests and the CLI processes they start share it."""
+    path = cache_dir()
+    assert path is not None and path.name.startswith("rfpt-jax-test-cache-"), path
+    assert Path(tempfile.gettempdir()) in path.parents
+    assert path != Path.home() / ".cache" / "rfpt_jax" / "jax"
+    assert jax.config.jax_compilation_cache_dir == str(path)
 
 
 def test_cli_fills_the_cache_and_a_truncated_entry_is_one_line_and_replaced(tmp_path):

@@ -93,17 +93,19 @@ def test_grad_finite_and_matches_finite_difference():
         return flc(q, th, om)
 
     # breakpoints exactly on the output grid are kinks of the discretized centroid (almost
-    # everywhere differentiable): take them off the grid
+    # everywhere differentiable): take them off the grid.  Everything jitted: one program per
+    # function instead of one XLA kernel per operation (the same derivatives)
     S = 1.0137
-    g = jax.grad(f, argnums=(0, 1, 2))(S, 0.137, -0.71)
+    g = jax.jit(jax.grad(f, argnums=(0, 1, 2)))(S, 0.137, -0.71)
     assert all(np.isfinite(np.asarray(v)) for v in g)
     h = 1e-6
-    fds = (f(S + h, 0.137, -0.71) - f(S - h, 0.137, -0.71)) / (2 * h)
+    fj = jax.jit(f)
+    fds = (fj(S + h, 0.137, -0.71) - fj(S - h, 0.137, -0.71)) / (2 * h)
     np.testing.assert_allclose(g[0], fds, rtol=1e-5)
-    fd = (f(S, 0.137 + h, -0.71) - f(S, 0.137 - h, -0.71)) / (2 * h)
+    fd = (fj(S, 0.137 + h, -0.71) - fj(S, 0.137 - h, -0.71)) / (2 * h)
     np.testing.assert_allclose(g[1], fd, rtol=1e-5)
-    grads = jax.vmap(jax.grad(lambda th: f(1.0, th, 0.3)))(jnp.linspace(-0.5, 0.5, 101))
+    grads = jax.jit(jax.vmap(jax.grad(lambda th: f(1.0, th, 0.3))))(jnp.linspace(-0.5, 0.5, 101))
     assert np.all(np.isfinite(np.asarray(grads)))
     # gradient with respect to every breakpoint is finite
-    gp = jax.grad(lambda q: flc(q, 0.137, -0.71))(p)
+    gp = jax.jit(jax.grad(lambda q: flc(q, 0.137, -0.71)))(p)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(gp))
