@@ -47,6 +47,7 @@ registry's static metadata), ``run`` no sweep, atlas or tune code.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import socket
@@ -405,8 +406,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 def console() -> None:
     """The ``rfpt`` console script: :func:`main` on ``sys.argv``.  After Ctrl-C (the outputs
     already cleaned up) the process ends at once with 130: JAX's compile and dispatch threads,
-    interrupted mid-work, can crash the interpreter's shutdown (a segfault, -11)."""
+    interrupted mid-work, can crash the interpreter's shutdown (a segfault, -11).
+
+    The heap is frozen (``gc.freeze``) before the exit, so the interpreter's finalization skips
+    its full garbage collections over everything the command imported: 0.5 s of a short
+    ``rfpt run`` and 0.9 s of the README sweep (``docs/engine.md``, round 5).  The exit hooks
+    still run; what the collections would have freed, the exit frees."""
     code = main()
+    gc.freeze()
     if code == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()

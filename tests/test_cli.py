@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 
+import fresh
 import numpy as np
 import pytest
 
@@ -276,3 +277,24 @@ def test_python_m_bad_input_exit_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith("rfpt: error: ") and proc.stderr.count("\n") == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv", [["list"], ["run", EXP, "--set", "rfpt.G2.A=x"]])
+def test_the_console_script_freezes_the_heap_before_the_interpreter_exits(argv, tmp_path):
+    """``console`` freezes the heap (``gc.freeze``) once the command is done, on success and on
+    a one-line error alike, so the interpreter's exit skips its full garbage collections over
+    the imported JAX, diffrax and matplotlib objects (issue 26: about 0.5 s of a 10 s ``rfpt
+    run``).  An exit hook registered before the command runs after it: it sees the frozen heap
+    (more than a thousand objects; 0 without the freeze)."""
+    full = ["rfpt", *argv, *(["--out", str(tmp_path / "o")] if argv[0] == "run" else [])]
+    code = (
+        "import atexit, gc, sys\n"
+        "atexit.register(lambda: print('frozen', gc.get_freeze_count()))\n"
+        "from rfpt_jax.cli import console\n"
+        f"sys.argv = {full!r}\n"
+        "console()\n"
+    )
+    proc = fresh.python(code)
+    assert proc.returncode == (0 if argv == ["list"] else 2), proc.stderr
+    frozen = [line for line in proc.stdout.splitlines() if line.startswith("frozen ")]
+    assert len(frozen) == 1 and int(frozen[0].split()[1]) > 1000, proc.stdout[-300:]
