@@ -148,15 +148,18 @@ def write_store(ds: xr.Dataset, store: Path, **to_zarr: Any) -> None:
     """Write ``ds`` as the zarr store ``store`` through a temporary beside it and one rename,
     so a reader never sees a half-written store (zarr format 2: fixed-width strings and
     consolidated metadata are part of its spec)."""
+    with _built(store) as tmp:
+        ds.to_zarr(tmp, mode="w", consolidated=True, zarr_format=2, **to_zarr)
+
+
+@contextmanager
+def _built(store: Path) -> Iterator[Path]:
+    """A temporary beside ``store`` to build it in (half-built ones of an interrupted build
+    removed first), renamed to ``store`` in one step when the block ends without an error."""
     _remove_store_temporaries(store)
-    tmp = _temporary(store)
-    ds.to_zarr(tmp, mode="w", consolidated=True, zarr_format=2, **to_zarr)
+    tmp = store.parent / f"{store.name}.tmp-{os.getpid()}"
+    yield tmp
     os.replace(tmp, store)
-
-
-def _temporary(store: Path) -> Path:
-    """Where ``store`` is built before its one rename (:func:`_remove_store_temporaries`)."""
-    return store.parent / f"{store.name}.tmp-{os.getpid()}"
 
 
 #: the lock file inside a sweep's ``--out`` (its done-markers: :data:`MARKS`)
@@ -403,10 +406,8 @@ def prepare(
         _remove(plan.marks)
         coords, variables = _layout(cfg, points)
         attrs = {"complete": False, **store_attrs(cfg, cfg.controller)}
-        _remove_store_temporaries(plan.store)
-        tmp = _temporary(plan.store)
-        create_store(tmp, coords, variables, block, attrs)
-        os.replace(tmp, plan.store)
+        with _built(plan.store) as tmp:
+            create_store(tmp, coords, variables, block, attrs)
     if not plan.marks.is_dir():
         if not fresh:  # the data may be there, but nothing vouches for it
             log(f"{str(plan.marks)!r} is missing: recomputing every block")
