@@ -68,6 +68,7 @@ precision = lazy.load("rfpt_jax.precision")
 runner = lazy.load("rfpt_jax.experiments.runner")
 sweep = lazy.load("rfpt_jax.sweep")
 sweep_report = lazy.load("rfpt_jax.sweep.report")
+drawpool = lazy.load("rfpt_jax.drawpool")
 tune = lazy.load("rfpt_jax.tune")
 
 PROG = "rfpt"
@@ -219,9 +220,21 @@ def _start_jax() -> None:
         compile_cache.enable_compilation_cache(warn=_warn)  # faults: one warning line
 
 
+#: the module ``rfpt run``'s figure workers import while the run imports JAX and computes
+RUN_FIGURES = "rfpt_jax.run_figures"
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    """``rfpt run``: everything is validated before anything is simulated or written."""
-    _start_jax()
+    """``rfpt run``: everything is validated before anything is simulated or written.  Its
+    figures are drawn by workers forked first, before JAX is imported (one per core but one:
+    the run's own process draws too)."""
+    with drawpool.DrawPool(drawpool.draw_workers() - 1, preload=RUN_FIGURES) as pool:
+        _start_jax()
+        _run(args, pool)
+    return 0
+
+
+def _run(args: argparse.Namespace, pool: drawpool.DrawPool) -> None:
     runner.run_experiment(
         args.experiment,
         out=runner.DEFAULT_OUT if args.out is None else args.out,
@@ -233,8 +246,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         force=args.force,
         trajectories=not args.no_trajectories,
         log=lambda line: print(line, flush=True),
+        pool=pool,
     )
-    return 0
 
 
 def _devices(text: str) -> list:
@@ -378,7 +391,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    index = sweep_report.write_report(args.directory)
+    """``rfpt report``: the heatmaps drawn on every core, by workers forked with the report's
+    modules imported and before the store is read (zarr's thread would then keep them off)."""
+    write = sweep_report.write_report
+    with drawpool.DrawPool(drawpool.draw_workers()) as pool:
+        index = write(args.directory, pool=pool)
     print(f"wrote {index}")
     return 0
 

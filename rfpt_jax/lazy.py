@@ -68,3 +68,9 @@ class _Module:
 def load(name: str) -> Any:
     """The module ``name``, imported when one of its attributes is first read."""
     return _Module(name)
+
+
+def now(name: str) -> None:
+    """Import the module ``name`` at once (a figure worker of :mod:`rfpt_jax.drawpool` imports
+    what its figures need while the command's own process computes)."""
+    importlib.import_module(name)

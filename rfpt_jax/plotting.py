@@ -1,4 +1,5 @@
-"""Figures without pyplot: every figure of the project is a :class:`matplotlib.figure.Figure`.
+"""Figures without pyplot: every figure of the project is a :class:`matplotlib.figure.Figure`
+(drawn on every core by :mod:`rfpt_jax.drawpool`).
 
 ``Figure.savefig`` needs no backend, so importing rfpt_jax never switches a user's matplotlib
 backend (pyplot's global state, an interactive window in a notebook) and figures can be drawn

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import pickle
 import shutil
 import subprocess
 import sys
@@ -15,6 +17,7 @@ import pytest
 
 from rfpt_jax import cli, report
 from rfpt_jax.experiments import get
+from rfpt_jax.experiments.base import simulate_controller
 
 EXP = "ch6-duffing"
 HORIZON = 0.2
@@ -298,3 +301,54 @@ def test_the_console_script_freezes_the_heap_before_the_interpreter_exits(argv, 
     assert proc.returncode == (0 if argv == ["list"] else 2), proc.stderr
     frozen = [line for line in proc.stdout.splitlines() if line.startswith("frozen ")]
     assert len(frozen) == 1 and int(frozen[0].split()[1]) > 1000, proc.stdout[-300:]
+
+
+def test_rfpt_runs_figures_drawn_by_a_worker_forked_before_jax_are_the_same(base_run, tmp_path):
+    """``rfpt run`` forks its figure worker before importing JAX (``drawpool.DrawPool`` with
+    ``rfpt_jax.run_figures`` preloaded, issue 26): in a fresh process the worker draws a
+    figure, and every PNG is byte for byte the one drawn in one process (``base_run``, drawn
+    here: this process has JAX imported, so its pools never fork)."""
+    out = tmp_path / "run"
+    code = (
+        "from rfpt_jax import drawpool\n"
+        "with drawpool.DrawPool(1, preload='rfpt_jax.run_figures') as pool:\n"
+        "    assert pool.size == 1\n"
+        "    from rfpt_jax.experiments import runner\n"
+        f"    runner.run_experiment({EXP!r}, out={str(out)!r}, horizon={HORIZON},\n"
+        "                          sets=['sim.window_start=0'], log=None, pool=pool)\n"
+        "print('elsewhere', pool.elsewhere)\n"
+    )
+    proc = fresh.python(code, timeout=300)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert int(proc.stdout.split()[-1]) >= 1
+    pngs = sorted(p.name for p in base_run.glob("*.png"))
+    assert len(pngs) == 2
+    for name in pngs:
+        assert (out / name).read_bytes() == (base_run / name).read_bytes(), name
+
+
+def test_a_figure_jobs_arguments_unpickle_without_jax(base_run):
+    """What ``write_figures`` hands a figure worker (the figure's function, ``FigureInfo``, the
+    series, ``Window``) unpickles in a fresh interpreter without importing JAX or the
+    experiments: the worker of ``rfpt run`` never imported them (``Settings`` would)."""
+    exp = get(EXP)
+    settings = dataclasses.replace(exp.settings, horizon=HORIZON, window_start=0.0)
+    run = simulate_controller(exp, "C6", exp.params, settings)
+    series = report.collect_series(exp, {"C6": run}, exp.params)
+    job = (report.plot_tracking_errors, (report.FigureInfo.of(exp), series,
+                                         report.Window(tuple(settings.window))))  # fmt: skip
+    code = (
+        "import pickle, sys\n"
+        "fn, (info, series, window) = pickle.loads(sys.stdin.buffer.read())\n"
+        "print(sorted(m for m in ('jax', 'rfpt_jax.experiments') if m in sys.modules),\n"
+        "      fn.__name__, info.name, window.window)\n"
+    )
+    proc = fresh.python(code, input=pickle.dumps(job), text=False)
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert proc.stdout.decode().split() == [
+        "[]",
+        "plot_tracking_errors",
+        EXP,
+        "(0.0,",
+        f"{HORIZON})",
+    ]

@@ -1,13 +1,15 @@
-"""A run's lines are thinned to one min/max pair per pixel column without losing a peak."""
+"""A run's lines are thinned to one min/max pair per pixel column without losing a peak;
+figures drawn by forked worker processes (:class:`rfpt_jax.drawpool.DrawPool`)."""
 
 from __future__ import annotations
 
+import fresh
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from PIL import Image
 
-from rfpt_jax import plotting
+from rfpt_jax import drawpool, plotting
 from rfpt_jax.plotting import envelope_points
 
 
@@ -74,3 +76,47 @@ def test_save_tight_draws_once_the_pixels_of_savefig_tight(tmp_path, monkeypatch
     b = np.asarray(Image.open(tmp_path / "once.png"), dtype=int)
     assert a.shape == b.shape
     assert np.mean(np.abs(a - b).max(axis=-1) > 25) <= 1e-3
+
+
+def test_a_process_with_jax_draws_every_figure_itself():
+    import jax  # noqa: F401  (imported by the suite already; XLA's threads are invisible)
+
+    with drawpool.DrawPool(2) as pool:
+        assert pool.size == 0
+        seen = []
+        pool.submit(seen.append, 1)  # called here, now
+        assert seen == [1] and pool.elsewhere == 0
+
+
+def test_a_workers_failure_is_raised_here_as_itself_with_its_traceback():
+    proc = fresh.python(
+        "import math\n"
+        "from rfpt_jax import drawpool\n"
+        "with drawpool.DrawPool(2) as pool:\n"
+        "    assert pool.size == 2\n"
+        "    pool.submit(math.sqrt, 4.0)\n"
+        "    pool.submit(math.sqrt, -1.0)\n"
+        "    try:\n"
+        "        pool.wait()\n"
+        "    except ValueError as e:\n"
+        "        note = e.__notes__[0]\n"
+        "        print('raised', str(e) == 'math domain error', 'in a figure worker' in note,\n"
+        "              'Traceback' in note, pool.elsewhere)\n"
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["raised", "True", "True", "True", "2"], proc.stdout
+    assert proc.stderr == ""
+
+
+def test_a_worker_whose_command_is_gone_ends_quietly():
+    """The command ends (Ctrl-C as its pool forks, kill -9) while its worker still imports:
+    the worker finds the pipe broken and ends without a word; the command's stderr, which it
+    shares, gets no traceback, and the command's caller is not kept waiting on it."""
+    proc = fresh.python(
+        "import os\n"
+        "from rfpt_jax import drawpool\n"
+        "pool = drawpool.DrawPool(1, preload='rfpt_jax.run_figures')\n"
+        "assert pool.size == 1\n"
+        "os._exit(0)\n"
+    )
+    assert proc.returncode == 0 and proc.stderr == "" and proc.stdout == "", proc.stderr

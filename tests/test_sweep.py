@@ -6,11 +6,15 @@ import asyncio
 import dataclasses
 import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
+import fresh
 import jax
 import numpy as np
 import pytest
@@ -496,3 +500,57 @@ def test_use_all_cpu_cores_adds_only_the_flags_the_user_has_not_set(monkeypatch)
     assert len(flags) == len(sweep.xla_flags.cpu_flags()) + 1
     sweep.use_all_cpu_cores()  # idempotent
     assert os.environ["XLA_FLAGS"].split() == flags
+
+
+def test_report_drawn_by_forked_workers_is_the_one_drawn_in_one_process(tmp_path, small_run):
+    """``rfpt report`` hands heatmaps to forked workers (``drawpool.DrawPool``, issue 26): in
+    a fresh process (this one has JAX imported, so its pools never fork) every PNG and
+    ``index.html`` are byte for byte those drawn in one process, and workers drew some."""
+    _, plan, _ = small_run
+    here, there = tmp_path / "here", tmp_path / "there"
+    shutil.copytree(plan.out, here)
+    shutil.copytree(plan.out, there)
+    sweep_report.write_report(here)
+    code = (
+        "from rfpt_jax import drawpool\n"
+        "from rfpt_jax.sweep import report\n"
+        "with drawpool.DrawPool(2) as pool:\n"
+        "    assert pool.size == 2\n"
+        f"    report.write_report({str(there)!r}, pool=pool)\n"
+        "print('elsewhere', pool.elsewhere)\n"
+    )
+    proc = fresh.python(code)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert int(proc.stdout.split()[-1]) >= 2
+    names = sorted(p.name for p in here.iterdir() if p.suffix in (".png", ".html"))
+    assert len(names) >= 4 and "index.html" in names, names
+    for name in names:
+        assert (there / name).read_bytes() == (here / name).read_bytes(), name
+    assert not [p.name for p in there.iterdir() if ".tmp-" in p.name]
+
+
+@pytest.mark.parametrize("delay", [0.3, 0.7, 1.1])
+def test_ctrl_c_during_a_report_with_workers_is_one_line_and_leaves_no_temporary(
+    tmp_path, small_run, delay
+):
+    """SIGINT to ``rfpt report`` while its workers draw: exit 130 with the one line (or 0 if
+    it finished first), no traceback from the workers, no temporary file left, and no
+    ``index.html`` unless it finished."""
+    _, plan, _ = small_run
+    d = tmp_path / "r"
+    shutil.copytree(plan.out, d)
+    for p in [*d.glob("*.png"), d / "index.html"]:
+        p.unlink(missing_ok=True)
+    proc = subprocess.Popen([sys.executable, "-m", "rfpt_jax.cli", "report", str(d)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode in (0, 130), err
+    assert "Traceback" not in err and "Traceback" not in out
+    if proc.returncode == 130:
+        assert err.strip().splitlines() == [
+            "rfpt: interrupted; nothing half-written was left behind"
+        ]
+        assert not (d / "index.html").exists()
+    assert not [p.name for p in d.iterdir() if ".tmp-" in p.name]

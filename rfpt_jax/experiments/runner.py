@@ -23,7 +23,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from rfpt_jax import report
+from rfpt_jax import drawpool, report
 from rfpt_jax.config import ConfigError, load_toml
 from rfpt_jax.experiments.base import (
     ControllerRun,
@@ -359,9 +359,11 @@ def write_outputs(
     force: bool = False,
     trajectories: bool = True,
     protect: Sequence[str] = (),
+    pool: drawpool.DrawPool | None = None,
 ) -> None:
     """Write summary, figures and (unless ``trajectories=False``) trajectories to ``out``
-    atomically (temp dir + rename; see :mod:`rfpt_jax.outputs`)."""
+    atomically (temp dir + rename; see :mod:`rfpt_jax.outputs`); ``pool``: worker processes
+    that draw figures meanwhile."""
 
     series = report.collect_series(exp, runs, params)
     flat = report.flatten_runs(exp, runs)
@@ -369,7 +371,7 @@ def write_outputs(
         if exp.extend is not None:  # chapter analysis: adds figures and summary keys
             exp.extend(tmp, summary, params, settings)
         write_json(tmp / "summary.json", summary)
-        report.write_figures(tmp, exp, series, settings)
+        report.write_figures(tmp, exp, series, settings, pool=pool)
         if trajectories:
             arrays: dict[str, np.ndarray] = {
                 "state_names": np.asarray(exp.plant.state_names),
@@ -386,9 +388,14 @@ def write_outputs(
             np.savez(tmp / "trajectories.npz", **arrays)
 
 
-def execute(plan: RunPlan, log: Callable[[str], None] | None = print) -> dict[str, Any]:
+def execute(
+    plan: RunPlan,
+    log: Callable[[str], None] | None = print,
+    pool: drawpool.DrawPool | None = None,
+) -> dict[str, Any]:
     """Simulate the plan's controllers, report the table and claims to ``log`` line by line,
-    write the outputs; returns the summary (``summary.json``'s content)."""
+    write the outputs (``pool``: worker processes that draw figures meanwhile, forked before
+    JAX was imported: ``rfpt run``'s); returns the summary (``summary.json``'s content)."""
     say = log or (lambda line: None)
     exp = plan.experiment
     s = plan.settings
@@ -453,7 +460,7 @@ def execute(plan: RunPlan, log: Callable[[str], None] | None = print) -> dict[st
                 exp.extend(Path(tmp), result, plan.params, s)
         return result
     write_outputs(plan.out, exp, result, runs, plan.params, s, force=plan.force,
-                  trajectories=plan.trajectories, protect=plan.inputs)  # fmt: skip
+                  trajectories=plan.trajectories, protect=plan.inputs, pool=pool)  # fmt: skip
     say(f"wrote {plan.out}")
     return result
 
@@ -475,11 +482,13 @@ def run_experiment(
     force: bool = False,
     trajectories: bool = True,
     log: Callable[[str], None] | None = print,
+    pool: drawpool.DrawPool | None = None,
 ) -> dict[str, Any]:
     """Run an experiment as ``rfpt run`` does and return its summary (``summary.json``).
 
     Arguments as :func:`plan_run`; ``log`` gets the table, the claims and the paths (``None``:
-    quiet).  ``out``: the output directory; ``None`` (the default) writes nothing and only
+    quiet); ``pool``: a :class:`rfpt_jax.drawpool.DrawPool` whose workers draw figures
+    meanwhile.  ``out``: the output directory; ``None`` (the default) writes nothing and only
     returns the summary (an experiment's ``extend`` analysis runs in a temporary directory that
     is removed); :data:`DEFAULT_OUT` is ``rfpt run``'s ``runs/NAME``.  A mistake raises
     :class:`RunError` (a function of the experiment returning the wrong shape:
@@ -499,4 +508,4 @@ def run_experiment(
         force=force,
         trajectories=trajectories,
     )
-    return execute(plan, log=log)
+    return execute(plan, log=log, pool=pool)

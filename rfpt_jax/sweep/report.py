@@ -38,7 +38,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from rfpt_jax import plotting
+from rfpt_jax import drawpool, plotting
 from rfpt_jax.errors import ReportError as ReportError
 from rfpt_jax.experiments.registry import ExperimentError, info
 from rfpt_jax.outputs import atomic_file
@@ -461,9 +461,14 @@ def _settings_text(value: Any) -> str:
     return f"{float(value):g}"
 
 
-def write_report(directory: str | Path) -> Path:
-    """Write the heatmaps and ``index.html`` of the sweep in ``directory``; returns the page."""
+def write_report(directory: str | Path, pool: drawpool.DrawPool | None = None) -> Path:
+    """Write the heatmaps and ``index.html`` of the sweep in ``directory``; returns the page.
+
+    ``pool``: worker processes that draw some of the heatmaps meanwhile (``rfpt report``
+    passes one; :class:`rfpt_jax.drawpool.DrawPool`, forked before the store is read, while
+    the process is single-threaded); ``None`` draws every figure here."""
     directory = Path(directory)
+    pool = pool if pool is not None else drawpool.DrawPool(0)  # no workers: drawn here
     store = directory / "results.zarr"
     if not store.exists():
         raise ReportError(f"{str(directory)!r} holds no sweep (no results.zarr)")
@@ -509,9 +514,8 @@ def write_report(directory: str | Path) -> Path:
     who = f"{ds.attrs['experiment']} {ds.attrs['controller']}"
     w = ds.attrs["window"]
     over = f"over [{w[0]:g}, {w[1]:g}] s"
-    _heatmaps(
-        ds, "stability", directory / "stability.png", f"{who}: stability class", labels=labels
-    )
+    title = f"{who}: stability class"
+    pool.submit(_heatmaps, ds, "stability", directory / "stability.png", title, labels=labels)
     # log10_rms.png: what the class is decided on (the largest RMS of the class errors);
     # log10_rms_<e>.png: each error of a plant with several
     if len(class_errors) == 1:
@@ -523,19 +527,25 @@ def write_report(directory: str | Path) -> Path:
         # NaN-skipping, as xarray's max: a point is NaN only where every error is
         ds["max_rms"] = arrays.Var(first.dims, np.fmax.reduce(stacked, axis=0))
     main = f"{who}: log10 {what} {over}"
-    _heatmaps(ds, var, directory / "log10_rms.png", main, labels=labels)
+    pool.submit(_heatmaps, ds, var, directory / "log10_rms.png", main, labels=labels)
     per_error = [e for e in errors if len(errors) > 1]
+    copies = []
     for e in per_error:
         title, path = f"{who}: log10 RMS of {e} {over}", directory / f"log10_rms_{e}.png"
         if (f"rms_{e}", title) == (var, main):  # the same figure as log10_rms.png: a copy
-            with atomic_file(path) as tmp:
-                tmp.write_bytes((directory / "log10_rms.png").read_bytes())
+            copies.append(path)
         else:
-            _heatmaps(ds, f"rms_{e}", path, title, labels=labels)
+            pool.submit(_heatmaps, ds, f"rms_{e}", path, title, labels=labels)
     contour_var, contour_label = boundary_var(ds)
     norm = "spectral radius" if contour_var == "rho_contractive" else "induced 2-norm"
     for v in extra:
-        _heatmaps(ds, v, directory / f"{v}.png", f"{who}: {v}", log=False, labels=labels)
+        pool.submit(
+            _heatmaps, ds, v, directory / f"{v}.png", f"{who}: {v}", log=False, labels=labels
+        )
+    pool.wait()  # every heatmap written (log10_rms.png before its copies)
+    for path in copies:
+        with atomic_file(path) as tmp:
+            tmp.write_bytes((directory / "log10_rms.png").read_bytes())
     atlas = ""
     if MISMATCH in ds.stability.dims and ds.stability.ndim >= 3:
         atlas += _stable_area_section(
