@@ -220,15 +220,17 @@ def _start_jax() -> None:
         compile_cache.enable_compilation_cache(warn=_warn)  # faults: one warning line
 
 
-#: the module ``rfpt run``'s figure workers import while the run imports JAX and computes
+#: the module ``rfpt run``'s figure workers import (with matplotlib) while the run imports JAX
+#: and computes
 RUN_FIGURES = "rfpt_jax.run_figures"
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``rfpt run``: everything is validated before anything is simulated or written.  Its
-    figures are drawn by workers forked first, before JAX is imported (one per core but one:
-    the run's own process draws too)."""
-    with drawpool.DrawPool(drawpool.draw_workers() - 1, preload=RUN_FIGURES) as pool:
+    figures are drawn by workers forked first, before JAX is imported, one per core: the run's
+    own process then never imports matplotlib, and draws a figure itself only when every
+    worker is busy or not yet ready."""
+    with drawpool.DrawPool(drawpool.draw_workers(), preload=RUN_FIGURES) as pool:
         _start_jax()
         _run(args, pool)
     return 0

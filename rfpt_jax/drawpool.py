@@ -44,9 +44,10 @@ class DrawPool:
     busy; :meth:`wait` returns once every job is done and raises a worker's failure as the
     same exception (an ``OSError`` of a full disk stays one, for the CLI's one line), its
     traceback in the worker as a note.  The pixels are those of drawing in this process: the
-    worker is a copy of it.  ``preload``: a module each worker imports first (``rfpt run``
-    forks before importing JAX, and its workers import the figures' module meanwhile); a worker
-    takes jobs once it has.
+    worker is a copy of it.  ``preload``: a module each worker imports first, with the modules
+    it loads on first use (its ``PRELOAD``, :func:`rfpt_jax.lazy.now`): ``rfpt run`` forks
+    before importing JAX, and its workers import the figures' module and matplotlib meanwhile;
+    a worker takes jobs once it has.
 
     Workers start with SIGINT blocked (forked inside :func:`rfpt_jax.interrupts.deferred`), so
     Ctrl-C reaches this process only; leaving the ``with`` block on an exception stops them
@@ -69,17 +70,34 @@ class DrawPool:
             raise
 
     def _fork(self, ctx: Any, workers: int, preload: str | None) -> None:
-        with interrupts.deferred():  # the workers inherit the blocked SIGINT
-            for _ in range(workers):
-                mine, theirs = ctx.Pipe()
-                # the worker closes its copies of this process's ends (its own and the earlier
-                # workers'), so each sees the end of its pipe when this process is gone
-                ours = [conn for _, conn in self._workers] + [mine]
-                proc = ctx.Process(target=_serve, args=(theirs, ours, preload), daemon=True)
-                proc.start()
-                theirs.close()
-                self._workers.append((proc, mine))
-                self._busy.append("preload" if preload else None)
+        # with ``preload``, the workers import in turn, each once the one before it is ready
+        # (it closes the write end of its ``turn`` pipe, or dies): side by side they would
+        # take a core from the command's own import of JAX (``rfpt run`` on 2 cores)
+        turns = [os.pipe() for _ in range(workers - 1)] if preload else []
+        try:
+            with interrupts.deferred():  # the workers inherit the blocked SIGINT
+                for i in range(workers):
+                    mine, theirs = ctx.Pipe()
+                    # the worker closes its copies of this process's ends (its own and the
+                    # earlier workers') and of the turn pipes but its own two, so each sees
+                    # the end of its pipe when this process (or the worker before it) is gone
+                    ours = [conn for _, conn in self._workers] + [mine]
+                    wait_for = turns[i - 1][0] if i > 0 and turns else None
+                    done = turns[i][1] if i < len(turns) else None
+                    others = [fd for pair in turns for fd in pair if fd not in (wait_for, done)]
+                    proc = ctx.Process(
+                        target=_serve,
+                        args=(theirs, ours, preload, (wait_for, done, others)),
+                        daemon=True,
+                    )
+                    proc.start()
+                    theirs.close()
+                    self._workers.append((proc, mine))
+                    self._busy.append("preload" if preload else None)
+        finally:
+            for pair in turns:
+                for fd in pair:
+                    os.close(fd)
 
     @property
     def size(self) -> int:
@@ -156,18 +174,35 @@ def _terminated(signum: int, frame: Any) -> None:
     sys.exit(128 + signum)  # SystemExit: the figure being written removes its temporary file
 
 
-def _serve(conn: Any, ours: list[Any], preload: str | None) -> None:
+def _serve(
+    conn: Any,
+    ours: list[Any],
+    preload: str | None,
+    turn: tuple[int | None, int | None, list[int]] = (None, None, []),
+) -> None:
     """A :class:`DrawPool` worker: close its copies of the pool's ends (``ours``), import
     ``preload`` (then answer ``None``: ready), run each ``(fn, args, kwargs)`` it is sent and
-    answer ``None`` or ``(exception, traceback)``, until ``None`` or the end of the pipe."""
+    answer ``None`` or ``(exception, traceback)``, until ``None`` or the end of the pipe.
+    ``turn = (wait_for, done, others)``: the read end to wait on (EOF: the worker before this
+    one is ready or gone) before importing, the write end to close once imported, and the
+    other workers' turn descriptors, closed at once."""
     signal.signal(signal.SIGTERM, _terminated)
     for other in ours:
         other.close()
+    wait_for, done, others = turn
+    for fd in others:
+        os.close(fd)
     if preload:
+        if wait_for is not None:
+            while os.read(wait_for, 1):  # nothing is written: EOF when the one before is ready
+                pass
+            os.close(wait_for)
         try:
             lazy.now(preload)
         except Exception:  # noqa: BLE001  (the job that needs it fails, and says why)
             pass
+        if done is not None:
+            os.close(done)
         if not _answer(conn, None):
             return
     while True:

@@ -70,7 +70,12 @@ def load(name: str) -> Any:
     return _Module(name)
 
 
-def now(name: str) -> None:
-    """Import the module ``name`` at once (a figure worker of :mod:`rfpt_jax.drawpool` imports
-    what its figures need while the command's own process computes)."""
-    importlib.import_module(name)
+def now(name: str) -> Any:
+    """Import the module ``name`` at once, and the modules it names in a ``PRELOAD`` tuple (those
+    it loads on first use with :func:`load`); return it.  A figure worker of
+    :mod:`rfpt_jax.drawpool` imports what its figures need while the command's own process
+    computes."""
+    module = importlib.import_module(name)
+    for other in getattr(module, "PRELOAD", ()):
+        importlib.import_module(other)
+    return module

@@ -15,18 +15,28 @@ every label again (issue 26).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib import rcParams
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+
+from rfpt_jax import lazy
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# imported when the first figure is made: a process whose figures are all drawn by workers
+# (``rfpt run``) never imports matplotlib (issue 26)
+_mpl = lazy.load("matplotlib")
+_figure = lazy.load("matplotlib.figure")
+_agg = lazy.load("matplotlib.backends.backend_agg")
+#: the modules loaded on first use here (what a figure worker imports before its first job)
+PRELOAD = ("matplotlib", "matplotlib.figure", "matplotlib.backends.backend_agg")
 
 
 def figure(**kwargs: Any) -> Figure:
     """A new figure (``pyplot.figure`` without the global figure manager) on an Agg canvas."""
-    fig = Figure(**kwargs)
-    FigureCanvasAgg(fig)
+    fig = _figure.Figure(**kwargs)
+    _agg.FigureCanvasAgg(fig)
     return fig
 
 
@@ -67,12 +77,14 @@ def save_tight(fig: Figure, path: Any, dpi: float) -> None:
     ``savefig.pad_inches``, as ``savefig`` pads it), and the figure is saved with that box and
     the layout frozen: one draw.  The pixels are ``savefig``'s (``tests/test_plotting.py``)."""
     fig.set_dpi(dpi)
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    canvas = (
+        fig.canvas if isinstance(fig.canvas, _agg.FigureCanvasAgg) else _agg.FigureCanvasAgg(fig)
+    )
     renderer = canvas.get_renderer()
     engine = fig.get_layout_engine()
     if engine is not None and fig.axes:
         engine.execute(fig)
-    box = fig.get_tightbbox(renderer).padded(rcParams["savefig.pad_inches"])
+    box = fig.get_tightbbox(renderer).padded(_mpl.rcParams["savefig.pad_inches"])
     fig.set_layout_engine(None)  # frozen: savefig skips its draw without rendering
     fig.savefig(path, dpi=dpi, bbox_inches=box, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 

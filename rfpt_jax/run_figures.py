@@ -14,15 +14,22 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
-from matplotlib.text import Text
 
-from rfpt_jax import plotting
+from rfpt_jax import lazy, plotting
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from matplotlib.text import Text
+
     from rfpt_jax.experiments.base import Experiment, Settings
+
+# matplotlib is imported when a figure is first drawn here: ``rfpt run`` hands every figure to
+# its workers, and its own process never imports matplotlib (issue 26)
+_lines = lazy.load("matplotlib.lines")
+_patches = lazy.load("matplotlib.patches")
+#: the matplotlib modules these figures load on first use: a figure worker imports them before
+#: it takes a job (:class:`rfpt_jax.drawpool.DrawPool`'s ``preload``)
+PRELOAD = (*plotting.PRELOAD, "matplotlib.lines", "matplotlib.patches")
 
 #: smallest magnitude drawn on the log axes (exact zeros would be ``-inf``)
 FLOOR = 1e-12
@@ -195,23 +202,37 @@ def _plot_rows(
     axes[-1].set_xlabel(f"t [{unit}]")
 
     if several:  # one colour per component; the line styles as for one
-        handles = [Line2D([], [], color=f"C{j}", lw=1.3, label=f"|{c}|")
+        handles = [_lines.Line2D([], [], color=f"C{j}", lw=1.3, label=f"|{c}|")
                    for j, c in enumerate(components)]  # fmt: skip
-        handles.append(Line2D([], [], color="0.4", lw=0.6, alpha=0.5, label="thin: every cycle"))
+        handles.append(
+            _lines.Line2D([], [], color="0.4", lw=0.6, alpha=0.5, label="thin: every cycle")
+        )
         if bin_s > 0:
             handles.append(
-                Line2D([], [], color="0.4", lw=1.3, label=f"bold: peak per {bin_s:.3g} s")
+                _lines.Line2D([], [], color="0.4", lw=1.3, label=f"bold: peak per {bin_s:.3g} s")
             )
-        handles.append(Line2D([], [], color="0.4", ls="--", lw=0.9, label="dashed: window RMS"))
+        handles.append(
+            _lines.Line2D([], [], color="0.4", ls="--", lw=0.9, label="dashed: window RMS")
+        )
     else:
-        handles = [Line2D([], [], color="C0", lw=0.6, alpha=0.5, label=f"|{what}| every cycle")]
+        handles = [
+            _lines.Line2D([], [], color="C0", lw=0.6, alpha=0.5, label=f"|{what}| every cycle")
+        ]
         if bin_s > 0:
-            handles.append(Line2D([], [], color="C0", lw=1.3, label=f"peak per {bin_s:.3g} s"))
-        handles.append(Line2D([], [], color="k", ls="--", lw=0.9, label="RMS over the window"))
+            handles.append(
+                _lines.Line2D([], [], color="C0", lw=1.3, label=f"peak per {bin_s:.3g} s")
+            )
+        handles.append(
+            _lines.Line2D([], [], color="k", ls="--", lw=0.9, label="RMS over the window")
+        )
     if window[0] > 0:
-        handles.append(Patch(color="0.9", label=f"before the window (t < {window[0]:g} s)"))
+        handles.append(
+            _patches.Patch(color="0.9", label=f"before the window (t < {window[0]:g} s)")
+        )
     if any_div:
-        handles.append(Line2D([], [], color="C3" if not several else "k", lw=1.2, label="diverged"))
+        handles.append(
+            _lines.Line2D([], [], color="C3" if not several else "k", lw=1.2, label="diverged")
+        )
     top = 1.0 - 0.55 / height
     fig.suptitle(title, fontsize=11, y=1.0 - 0.12 / height)
     fig.legend(

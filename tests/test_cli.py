@@ -304,23 +304,26 @@ def test_the_console_script_freezes_the_heap_before_the_interpreter_exits(argv, 
 
 
 def test_rfpt_runs_figures_drawn_by_a_worker_forked_before_jax_are_the_same(base_run, tmp_path):
-    """``rfpt run`` forks its figure worker before importing JAX (``drawpool.DrawPool`` with
-    ``rfpt_jax.run_figures`` preloaded, issue 26): in a fresh process the worker draws a
-    figure, and every PNG is byte for byte the one drawn in one process (``base_run``, drawn
-    here: this process has JAX imported, so its pools never fork)."""
+    """``rfpt run`` forks its figure workers before importing JAX (``drawpool.DrawPool`` with
+    ``rfpt_jax.run_figures`` preloaded, one per core, issue 26): in a fresh process, once both
+    workers are ready, they draw both figures, the run's own process never imports
+    matplotlib, and every PNG is byte for byte the one drawn in one process (``base_run``,
+    drawn here: this process has JAX imported, so its pools never fork)."""
     out = tmp_path / "run"
     code = (
+        "import sys\n"
         "from rfpt_jax import drawpool\n"
-        "with drawpool.DrawPool(1, preload='rfpt_jax.run_figures') as pool:\n"
-        "    assert pool.size == 1\n"
+        "with drawpool.DrawPool(2, preload='rfpt_jax.run_figures') as pool:\n"
+        "    assert pool.size == 2\n"
+        "    pool.wait()  # both workers ready\n"
         "    from rfpt_jax.experiments import runner\n"
         f"    runner.run_experiment({EXP!r}, out={str(out)!r}, horizon={HORIZON},\n"
         "                          sets=['sim.window_start=0'], log=None, pool=pool)\n"
-        "print('elsewhere', pool.elsewhere)\n"
+        "print('matplotlib', 'matplotlib' in sys.modules, 'elsewhere', pool.elsewhere)\n"
     )
     proc = fresh.python(code, timeout=300)
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
-    assert int(proc.stdout.split()[-1]) >= 1
+    assert proc.stdout.split()[-4:] == ["matplotlib", "False", "elsewhere", "2"], proc.stdout
     pngs = sorted(p.name for p in base_run.glob("*.png"))
     assert len(pngs) == 2
     for name in pngs:

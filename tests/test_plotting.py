@@ -120,3 +120,55 @@ def test_a_worker_whose_command_is_gone_ends_quietly():
         "os._exit(0)\n"
     )
     assert proc.returncode == 0 and proc.stderr == "" and proc.stdout == "", proc.stderr
+
+
+def _slow_module(tmp_path, seconds: float) -> str:
+    """A module whose import takes ``seconds`` and appends ``start end`` (wall clock) to a log."""
+    (tmp_path / "slowmod.py").write_text(
+        "import time\n"
+        "start = time.time()\n"
+        f"time.sleep({seconds})\n"
+        f"with open({str(tmp_path / 'log')!r}, 'a') as f:\n"
+        "    f.write(f'{start} {time.time()}\\n')\n"
+    )
+    return str(tmp_path)
+
+
+def test_workers_import_their_preload_in_turn(tmp_path):
+    """With ``preload``, each worker imports once the one before it is ready (issue 26): side
+    by side they would take a core from the command's own import of JAX.  Three workers, an
+    import of 0.3 s each: the three imports do not overlap, and ``wait`` returns once all three
+    workers are ready."""
+    path = _slow_module(tmp_path, 0.3)
+    proc = fresh.python(
+        f"import sys; sys.path.insert(0, {path!r})\n"
+        "from rfpt_jax import drawpool\n"
+        "with drawpool.DrawPool(3, preload='slowmod') as pool:\n"
+        "    pool.wait()\n"
+        "    print('ready', sum(b is None for b in pool._busy))\n"
+    )
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert proc.stdout.split() == ["ready", "3"], proc.stdout
+    spans = sorted(tuple(map(float, line.split())) for line in (tmp_path / "log").open())
+    assert len(spans) == 3
+    for (_, end), (start, _) in zip(spans, spans[1:], strict=False):
+        assert start >= end - 1e-3, spans
+
+
+def test_a_worker_that_dies_importing_does_not_stall_the_next(tmp_path):
+    """The first worker is killed inside its import: the next one sees the end of its turn
+    pipe and imports, and is ready (its answer arrives) while the dead one's never does."""
+    path = _slow_module(tmp_path, 2.0)
+    proc = fresh.python(
+        f"import os, signal, sys, time; sys.path.insert(0, {path!r})\n"
+        "from rfpt_jax import drawpool\n"
+        "pool = drawpool.DrawPool(2, preload='slowmod')\n"
+        "time.sleep(0.5)\n"
+        "os.kill(pool._workers[0][0].pid, signal.SIGKILL)\n"
+        "second = pool._workers[1][1]\n"
+        "print('second ready', second.poll(10) and second.recv() is None)\n"
+        "pool.close(abort=True)\n"
+    )
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert proc.stdout.split() == ["second", "ready", "True"], proc.stdout
+    assert len((tmp_path / "log").read_text().splitlines()) == 1  # the second's import only
