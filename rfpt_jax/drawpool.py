@@ -70,19 +70,21 @@ class DrawPool:
             raise
 
     def _fork(self, ctx: Any, workers: int, preload: str | None) -> None:
-        # with ``preload``, the workers import in turn, each once the one before it is ready
-        # (it closes the write end of its ``turn`` pipe, or dies): side by side they would
-        # take a core from the command's own import of JAX (``rfpt run`` on 2 cores)
-        turns = [os.pipe() for _ in range(workers - 1)] if preload else []
+        # with ``preload``, at most one worker per core but one imports at a time: worker i
+        # waits until worker i - lanes is ready (it closes the write end of its ``turn`` pipe,
+        # or dies), so the imports leave a core to the command's own (``rfpt run`` imports
+        # JAX meanwhile; on 2 cores the workers import one after another)
+        lanes = max(1, (os.cpu_count() or 1) - 1)
+        turns = [os.pipe() for _ in range(workers - lanes)] if preload else []
         try:
             with interrupts.deferred():  # the workers inherit the blocked SIGINT
                 for i in range(workers):
                     mine, theirs = ctx.Pipe()
                     # the worker closes its copies of this process's ends (its own and the
                     # earlier workers') and of the turn pipes but its own two, so each sees
-                    # the end of its pipe when this process (or the worker before it) is gone
+                    # the end of its pipe when this process (or the worker it waits for) is gone
                     ours = [conn for _, conn in self._workers] + [mine]
-                    wait_for = turns[i - 1][0] if i > 0 and turns else None
+                    wait_for = turns[i - lanes][0] if turns and i >= lanes else None
                     done = turns[i][1] if i < len(turns) else None
                     others = [fd for pair in turns for fd in pair if fd not in (wait_for, done)]
                     proc = ctx.Process(
@@ -178,14 +180,15 @@ def _serve(
     conn: Any,
     ours: list[Any],
     preload: str | None,
-    turn: tuple[int | None, int | None, list[int]] = (None, None, []),
+    turn: tuple[int | None, int | None, list[int]],
 ) -> None:
     """A :class:`DrawPool` worker: close its copies of the pool's ends (``ours``), import
     ``preload`` (then answer ``None``: ready), run each ``(fn, args, kwargs)`` it is sent and
     answer ``None`` or ``(exception, traceback)``, until ``None`` or the end of the pipe.
-    ``turn = (wait_for, done, others)``: the read end to wait on (EOF: the worker before this
-    one is ready or gone) before importing, the write end to close once imported, and the
-    other workers' turn descriptors, closed at once."""
+    ``turn = (wait_for, done, others)``: the read end to wait on before importing (EOF: the
+    worker it waits for is ready or gone; ``None``: none), the write end to close once
+    imported (``None``: no worker waits for this one), and the other workers' turn
+    descriptors, closed at once."""
     signal.signal(signal.SIGTERM, _terminated)
     for other in ours:
         other.close()

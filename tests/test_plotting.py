@@ -3,8 +3,11 @@ figures drawn by forked worker processes (:class:`rfpt_jax.drawpool.DrawPool`)."
 
 from __future__ import annotations
 
+import os
+
 import fresh
 import numpy as np
+import pytest
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from PIL import Image
@@ -134,25 +137,31 @@ def _slow_module(tmp_path, seconds: float) -> str:
     return str(tmp_path)
 
 
-def test_workers_import_their_preload_in_turn(tmp_path):
-    """With ``preload``, each worker imports once the one before it is ready (issue 26): side
-    by side they would take a core from the command's own import of JAX.  Three workers, an
-    import of 0.3 s each: the three imports do not overlap, and ``wait`` returns once all three
-    workers are ready."""
+@pytest.mark.parametrize("cores", [None, 4])
+def test_workers_import_their_preload_in_turn(tmp_path, cores):
+    """With ``preload``, at most one worker per core but one imports at a time (issue 26): side
+    by side they would take the core the command's own import of JAX needs.  ``lanes + 2``
+    workers, an import of 0.3 s each: no more than ``lanes`` imports overlap (on 2 cores: none),
+    and ``wait`` returns once every worker is ready.  ``cores``: the CPU count the pool is told
+    (``None``: this machine's)."""
+    lanes = max(1, (cores or os.cpu_count() or 1) - 1)
+    n = lanes + 2
     path = _slow_module(tmp_path, 0.3)
     proc = fresh.python(
-        f"import sys; sys.path.insert(0, {path!r})\n"
-        "from rfpt_jax import drawpool\n"
-        "with drawpool.DrawPool(3, preload='slowmod') as pool:\n"
+        f"import os, sys; sys.path.insert(0, {path!r})\n"
+        + (f"os.cpu_count = lambda: {cores}\n" if cores else "")
+        + "from rfpt_jax import drawpool\n"
+        f"with drawpool.DrawPool({n}, preload='slowmod') as pool:\n"
         "    pool.wait()\n"
         "    print('ready', sum(b is None for b in pool._busy))\n"
     )
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
-    assert proc.stdout.split() == ["ready", "3"], proc.stdout
-    spans = sorted(tuple(map(float, line.split())) for line in (tmp_path / "log").open())
-    assert len(spans) == 3
-    for (_, end), (start, _) in zip(spans, spans[1:], strict=False):
-        assert start >= end - 1e-3, spans
+    assert proc.stdout.split() == ["ready", str(n)], proc.stdout
+    spans = [tuple(map(float, line.split())) for line in (tmp_path / "log").open()]
+    assert len(spans) == n
+    # imports running at each one's start (1 ms of slack for the clock between processes)
+    overlap = max(sum(s <= t < e - 1e-3 for s, e in spans) for t, _ in spans)
+    assert overlap <= lanes, spans
 
 
 def test_a_worker_that_dies_importing_does_not_stall_the_next(tmp_path):
@@ -161,6 +170,7 @@ def test_a_worker_that_dies_importing_does_not_stall_the_next(tmp_path):
     path = _slow_module(tmp_path, 2.0)
     proc = fresh.python(
         f"import os, signal, sys, time; sys.path.insert(0, {path!r})\n"
+        "os.cpu_count = lambda: 2  # the second worker waits for the first\n"
         "from rfpt_jax import drawpool\n"
         "pool = drawpool.DrawPool(2, preload='slowmod')\n"
         "time.sleep(0.5)\n"
