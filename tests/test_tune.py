@@ -172,9 +172,15 @@ def test_non_finite_start_is_stopped_and_reported():
         "rfpt.K": jnp.log(jnp.asarray([200.0, 200.0])),
         "kinematic.Lambda": jnp.log(jnp.asarray([4.0, 4.0])),
     }
-    r = tune.optimise(pr, theta=theta)
+    lines: list[str] = []
+    r = tune.optimise(pr, theta=theta, log=lines.append)
     assert r.status == ["finished", "diverged"]
     assert r.stopped_at == [None, 0]
+    # the log: start 1's objective is NaN at step 0 (where it diverged), then "stopped"
+    steps = [line.split() for line in lines if line.startswith("step")]
+    assert steps[0][:3] == ["step", "0:", "objective"] and steps[0][4] == "nan", lines
+    assert len(steps) > 2 and all(row[4] == "stopped" for row in steps[1:]), lines
+    assert all(math.isfinite(float(row[3])) for row in steps), lines
     assert math.isinf(r.best_objective[1])
     assert float(r.best_theta["rfpt.A"][1]) == pytest.approx(math.log(2e-2))  # never moved
     assert float(np.exp(r.best_theta["rfpt.A"][0])) == pytest.approx(1e-3, rel=0.05)

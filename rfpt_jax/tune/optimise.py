@@ -219,7 +219,8 @@ def optimise(
         )
         t_steps += time.perf_counter() - t1
         value, ok = np.asarray(value), np.asarray(ok)
-        history[k] = np.where(np.asarray(active), value, np.nan)
+        ran = np.asarray(active)  # the starts this step moved (the others stopped before it)
+        history[k] = np.where(ran, value, np.nan)
         # a finite objective counts even where its gradient is not (the start stops there);
         # resampling: the last point with a finite objective and gradient (the iterate)
         if resampling:
@@ -235,7 +236,7 @@ def optimise(
         active = active & ok
         theta = new_theta
         if log is not None and (k % max(1, cfg.steps // 10) == 0 or k == cfg.steps - 1):
-            log(f"step {k:4d}: objective " + " ".join(f"{v:.4e}" for v in history[k]))
+            log(f"step {k:4d}: objective " + _objectives(history[k], ran))
         if not bool(np.any(np.asarray(active))):
             break
     final = np.asarray(step_c(theta, state, active, scale, draws0)[0])
@@ -382,3 +383,12 @@ def _temp_bytes(compiled) -> int | None:
     except Exception:  # noqa: BLE001 - not every backend reports it
         return None
     return None if m is None else int(m.temp_size_in_bytes)
+
+
+def _objectives(values: np.ndarray, ran: np.ndarray) -> str:
+    """One step's objective per start for the log: ``stopped`` for a start that stopped at an
+    earlier step (its history holds NaN there), the number otherwise (``nan`` only for a start
+    whose objective diverged at this step).  Shapes: ``values`` and ``ran`` ``(starts,)``."""
+    return " ".join(
+        f"{v:.4e}" if r else f"{'stopped':>10}" for v, r in zip(values, ran, strict=True)
+    )
