@@ -224,9 +224,9 @@ def optimise(
         # a finite objective counts even where its gradient is not (the start stops there);
         # resampling: the last point with a finite objective and gradient (the iterate)
         if resampling:
-            improved = np.asarray(active) & ok
+            improved = ran & ok
         else:
-            improved = np.asarray(active) & np.isfinite(value) & (value < best_obj)
+            improved = ran & np.isfinite(value) & (value < best_obj)
         best_obj = np.where(improved, value, best_obj)
         best_theta = _where_rows(improved, theta, best_theta)
         for s in range(n):
