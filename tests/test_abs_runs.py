@@ -10,14 +10,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
+import re
+from collections import Counter
 
+import jax
+import numpy as np
 import pytest
 
 from rfpt_jax.experiments import base, get
 from rfpt_jax.experiments import ch12_abs as ch
 from rfpt_jax.experiments.ch12_abs import runs as R
 from rfpt_jax.outputs import finite_or_none
+from rfpt_jax.params import as_arrays
 
 SETTINGS = dataclasses.replace(ch.SETTINGS, horizon=16.0)
 
@@ -98,6 +104,32 @@ def test_summary_schema_claims_and_outputs(runs, summ, tmp_path):
         assert f in names
     disk = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert disk["cases"]["ex2"]["stop_distance_m"] == summ["cases"]["ex2"]["stop_distance_m"]
+
+
+COMPILING = re.compile(r"Compiling (jit\(\w+\))")
+
+
+def test_a_cases_signals_and_stop_are_two_programs(runs, caplog):
+    """A case's per-cycle signals (:func:`R.trajectory_series`) and its stop
+    (:func:`R.case_metrics`) compile two programs for a new cycle count, not a kernel per
+    operation: computed op by op they were about 150 compiles (3-7 s of ``rfpt run ch12-abs``,
+    issue 26).  The numbers are the same as in the fixture's run over the same cycles."""
+    runner, out = runs
+    run = out["ex2"]
+    n = 1234  # a cycle count no other test compiles for
+    head = jax.tree.map(lambda a: a[:n], run.result.trajectory)
+    cut = run.result._replace(trajectory=head, final_state=run.result.trajectory.states[n])
+    p = as_arrays(run.params)
+    with caplog.at_level(logging.WARNING), jax.log_compiles(True):
+        series = R.trajectory_series(cut, p, SETTINGS.dt_cycle)
+        R.case_metrics(run.case, p, run.params, cut, series, SETTINGS, runner.limit(p))
+    compiled = Counter(
+        m.group(1) for r in caplog.records if (m := COMPILING.search(r.getMessage()))
+    )
+    assert compiled == {"jit(_plant_series)": 1}, compiled  # the stop's shapes are the fixture's
+    assert set(series) == set(run.series)
+    for k, v in series.items():
+        np.testing.assert_allclose(v, run.series[k][:n], rtol=1e-12, atol=1e-12, err_msg=k)
 
 
 def test_sweep_point_equals_single_run(runs, tmp_path):

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 from matplotlib.patches import Patch
 
@@ -255,17 +255,24 @@ def plot_ratios(path: Path, summ: Mapping[str, Any]) -> Path:
     return Path(path)
 
 
+@jax.jit
+def _mu_curve(lam, v, B):
+    """``mu(lam)`` of road ``B`` at speed ``v`` and its peak ``(lambda*, mu*)``, compiled once
+    for every road and speed of :func:`plot_mu` (op by op: a compile per operation and road)."""
+    return (burckhardt(lam, v, B), *peak(B, v))
+
+
 def plot_mu(path: Path) -> Path:
     """Table 3.1 curves at 0 and 52 m/s and their peaks."""
-    lam = jnp.linspace(0.0, 1.0, 401)
+    lam = np.linspace(0.0, 1.0, 401)
     fig, ax = plotting.subplots(figsize=(8, 4.8))
     for k, name in enumerate(ROADS):
         B = road_coefficients(ROAD_INDEX[name])
         for v, ls in ((0.0, "-"), (52.0, "--")):
-            mu = np.asarray(burckhardt(lam, v, B))
+            mu, peak_lam, peak_mu = (np.asarray(a) for a in _mu_curve(lam, v, B))
             ls_label = f"{name}, v = {v:g} m/s"
-            ax.plot(np.asarray(lam), mu, color=f"C{k}", ls=ls, label=ls_label)
-            ls_, mu_ = (float(x) for x in peak(B, v))
+            ax.plot(lam, mu, color=f"C{k}", ls=ls, label=ls_label)
+            ls_, mu_ = float(peak_lam), float(peak_mu)
             ax.plot([ls_], [mu_], "o", color=f"C{k}", ms=4)
             if v == 0.0:
                 ax.annotate(

@@ -85,22 +85,17 @@ class Runner:
 
 def trajectory_series(result, p, dt: float) -> dict[str, np.ndarray]:
     """Per-cycle signals of a saved run: speeds, friction, slip, pressure, torque, the desired
-    and the realized wheel jerk, the rule's ``theta'_est``, the road."""
+    and the realized wheel jerk, the rule's ``theta'_est``, the road.  The signals computed
+    from the plant are one compiled function (:func:`_plant_series`) for every case of a run
+    with the same cycle count."""
 
     tr = result.trajectory
-    plant = PLANT
-    pp = p["plant"]
-    fr = rule.friction_along(tr.t, tr.states, p)
-    t_next = jnp.concatenate([tr.t[1:], tr.t[-1:] + dt])
-    x_next = jnp.concatenate([tr.states[1:], result.final_state[None]], axis=0)
-    wd = jax.vmap(lambda t, x: plant.wheel_acceleration(t, x, pp))
-    acc = jax.vmap(lambda t, x: plant.acceleration(t, x, pp))
-    w_dot, w_dot_next = wd(tr.t, tr.states), wd(t_next, x_next)
-    accel = acc(tr.t, tr.states)
-    theta = rule.estimated_theta(accel, tr.states[:, 1], p["model"])
-    theta_dot = jnp.concatenate([jnp.zeros(1), jnp.diff(theta) / dt])
+    derived = {
+        k: np.asarray(v)
+        for k, v in _plant_series(tr.t, tr.states, result.final_state, p, dt).items()
+    }
     x = np.asarray(tr.states)
-    r = float(pp["r"])
+    r = float(p["plant"]["r"])
     out = {
         "t": np.asarray(tr.t),
         "omega": x[:, 0],
@@ -112,12 +107,34 @@ def trajectory_series(result, p, dt: float) -> dict[str, np.ndarray]:
         "Pb": np.asarray(tr.u)[:, 0],
         "jerk_desired": np.asarray(tr.r_d)[:, 0],
         "jerk_commanded": np.asarray(tr.r)[:, 0],
-        "jerk_realized": np.asarray((w_dot_next - w_dot) / dt),
-        "theta_dot_est": np.asarray(theta_dot),
-        "accel": np.asarray(accel),
     }
-    out.update({k: np.asarray(v) for k, v in fr.items()})
+    out.update(derived)
     return out
+
+
+@jax.jit
+def _plant_series(t, states, final_state, p, dt) -> dict[str, jax.Array]:
+    """The per-cycle signals that need the plant, in one compiled function: the realized wheel
+    jerk (the difference of ``omega'`` over one cycle), ``theta'_est``, ``v'``, and
+    :func:`rule.friction_along`'s slip, friction, peak and road.  Computed op by op, with this
+    module's other post-processing, they were 164 compiles (27 of them loops) in every
+    ``rfpt run ch12-abs``, each too quick to compile for the persistent cache (issue 26,
+    ``docs/engine.md``)."""
+    plant, pp = PLANT, p["plant"]
+    t_next = jnp.concatenate([t[1:], t[-1:] + dt])
+    x_next = jnp.concatenate([states[1:], final_state[None]], axis=0)
+    wd = jax.vmap(lambda t, x: plant.wheel_acceleration(t, x, pp))
+    accel = jax.vmap(lambda t, x: plant.acceleration(t, x, pp))(t, states)
+    theta = rule.estimated_theta(accel, states[:, 1], p["model"])
+    return {
+        "jerk_realized": (wd(t_next, x_next) - wd(t, states)) / dt,
+        "theta_dot_est": jnp.concatenate([jnp.zeros(1), jnp.diff(theta) / dt]),
+        "accel": accel,
+    } | rule.friction_along(t, states, p)
+
+
+#: :func:`rule.stop_of_run` compiled once (a case's final state, its parameters, ``t0``)
+_stop_of_run = jax.jit(rule.stop_of_run)
 
 
 def _f(v) -> float | None:
@@ -128,7 +145,7 @@ def _f(v) -> float | None:
 def case_metrics(case, p, params, result, series, settings, limit) -> dict[str, Any]:
     """The ``cases.<name>`` block of ``summary.json``."""
 
-    stop = {k: float(v) for k, v in rule.stop_of_run(result.final_state, p, 0.0).items()}
+    stop = {k: float(v) for k, v in _stop_of_run(result.final_state, p, 0.0).items()}
     stopped = bool(stop["stopped"])
     v0 = float(params["initial_state"]["v"])
     pl = params["plant"]
@@ -195,19 +212,30 @@ def mu_checks() -> dict[str, Any]:
 
     out = {}
     for name in ROADS:
-        B = road_coefficients(ROAD_INDEX[name])
-        lam0, mu0 = peak(B, 0.0)
-        _, mu52 = peak(B, 52.0)
+        lam0, mu0, mu52, at = (
+            np.asarray(v) for v in _road_checks(road_coefficients(ROAD_INDEX[name]))
+        )
         out[name] = {
             "B": list(ROADS[name]),
             "peak_slip": float(lam0),
             "peak_mu": float(mu0),
             "peak_mu_at_52_m_s": float(mu52),
-            "mu_at_slip": {
-                str(s): float(burckhardt(jnp.asarray(s), 0.0, B)) for s in (0.05, 0.1, 0.5, 1.0)
-            },
+            "mu_at_slip": {str(s): float(m) for s, m in zip(MU_CHECK_SLIPS, at, strict=True)},
         }
     return out
+
+
+#: the slips at which :func:`mu_checks` gives each road's friction
+MU_CHECK_SLIPS = (0.05, 0.1, 0.5, 1.0)
+
+
+@jax.jit
+def _road_checks(B):
+    """One road's :func:`mu_checks` numbers, compiled once for every road (``B`` traced)."""
+    lam0, mu0 = peak(B, 0.0)
+    _, mu52 = peak(B, 52.0)
+    at = jnp.stack([burckhardt(jnp.asarray(s), 0.0, B) for s in MU_CHECK_SLIPS])
+    return lam0, mu0, mu52, at
 
 
 # ------------------------------------------------------------------------------ claims
