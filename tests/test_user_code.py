@@ -465,7 +465,7 @@ window = [0.1, 0.3]
 [params]
 "rfpt.A" = { init = 1e-2, bounds = [1e-4, 5e-2] }
 [optimizer]
-steps = 400
+steps = 100000
 """
 
 
@@ -473,7 +473,9 @@ def test_ctrl_c_at_random_times_of_a_tune_is_exit_130(tmp_path):
     """Three interrupts at random moments of ``rfpt tune`` (parsing, compiling, the steps), in a
     child that runs the console script's code once the package is imported: each is one line
     and exit 130 (never a traceback, a crash at shutdown or a finished tune), and leaves no
-    output."""
+    output.  The tune's 100 000 steps take minutes, so it is still running at the latest
+    interrupt (6 s); with 400 steps and the run's compilation cache warm it had finished at
+    5.75 s."""
     import random
     import signal
     import subprocess
