@@ -270,7 +270,9 @@ def test_scenarios_are_averaged(duffing):
 
 
 def test_network_weights_are_a_group_parameter():
-    """A group path (ch. 10's network) tunes every leaf; the gradient has their shapes."""
+    """A group path (ch. 10's network) is one parameter in linear coordinates whose value is
+    the whole weight tree; that the tune's gradient moves every leaf of it is checked where
+    the tune runs (:func:`test_cli_tunes_a_network_group_and_runs_it`, one compile)."""
     src = {
         "experiment": "ch10-nn-pendulum",
         "controller": "C1",
@@ -279,11 +281,10 @@ def test_network_weights_are_a_group_parameter():
         "params": {"nn": {}},
     }
     cfg = tune.parse_config(src)
-    assert cfg.params[0].space == "linear"
+    assert [(p.name, p.space) for p in cfg.params] == [("nn", "linear")]
     pr = tune.build_problem(cfg)
-    g = jax.jit(jax.grad(pr.objective))(pr.theta0)["nn"]
-    assert np.asarray(g["W1"]).shape == np.asarray(pr.theta0["nn"]["W1"]).shape
-    assert float(jnp.sum(jnp.abs(g["W1"]))) > 0
+    leaves = jax.tree.leaves(pr.theta0["nn"])
+    assert len(leaves) > 1 and np.asarray(pr.theta0["nn"]["W1"]).shape == (10, 4)
 
 
 def test_penalties_add_effort_and_reversal(duffing):
@@ -444,7 +445,8 @@ def test_bad_tune_command_is_one_line_exit_2(tmp_path, capsys, args, message):
 
 def test_cli_tunes_a_network_group_and_runs_it(tmp_path, capsys):
     """A group parameter (ch. 10's weights) through `rfpt tune` and back through `rfpt run`:
-    run.toml holds the weight matrices as nested lists."""
+    every leaf of the weight tree moves in two Adam steps (its gradient is not zero) and keeps
+    its shape, and run.toml holds the weight matrices as nested lists."""
     cfg = tmp_path / "nn.toml"
     cfg.write_text(
         'experiment = "ch10-nn-pendulum"\ncontroller = "C1"\nhorizon = 0.2\nwindow = [0.0, 0.2]\n'
@@ -453,9 +455,14 @@ def test_cli_tunes_a_network_group_and_runs_it(tmp_path, capsys):
     out = tmp_path / "out"
     assert cli.main(["tune", str(cfg), "--out", str(out)]) == 0
     d = json.loads((out / "tuned.json").read_text())
-    w1 = np.asarray(d["parameters"]["nn"]["final"]["W1"])
+    nn = d["parameters"]["nn"]
+    assert set(nn["final"]) == set(nn["initial"]) and len(nn["final"]) > 1
+    for leaf in nn["initial"]:
+        before, after = np.asarray(nn["initial"][leaf]), np.asarray(nn["final"][leaf])
+        assert after.shape == before.shape, leaf
+        assert not np.allclose(after, before, rtol=0, atol=0), leaf
+    w1 = np.asarray(nn["final"]["W1"])
     assert w1.shape == (10, 4)
-    assert not np.allclose(w1, np.asarray(d["parameters"]["nn"]["initial"]["W1"]))
     run = tmp_path / "run"
     assert cli.main(["run", str(out / "run.toml"), "--out", str(run)]) == 0
     summary = json.loads((run / "summary.json").read_text())
