@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import logging
 import math
 
 import jax
@@ -85,6 +86,28 @@ def test_nominal_is_reachable_by_the_plant_but_the_thesis_range_is_not():
     ca = ts.emission_fit(pa)
     assert float(ts.eval_fit(ca, 300.0, R2_MAX)) > 1.4e7
     assert float(ts.eval_fit(ca, 500.0, 0.0)) < 1.0e7
+
+
+def test_a_runs_signals_are_one_program_per_length(short, caplog):
+    """``E_f^d``, ``E_f`` and ``q0`` along a run (``runs._signals``) are one compiled program
+    per run length, not a kernel per operation (issue 26), with the values of the op-by-op
+    functions."""
+    from rfpt_jax.experiments.ch11_traffic import runs
+    from rfpt_jax.plants.traffic import emission_factor
+
+    recs = list(short.values())
+    for rec in recs:
+        pa = as_arrays(rec["params"])
+        np.testing.assert_allclose(rec["E_f_d"], ch.nominal_emission(rec["t"], pa), rtol=1e-13)
+        E = np.asarray(emission_factor(jnp.asarray(rec["states"])))
+        np.testing.assert_allclose(rec["error"], rec["E_f_d"] - E, rtol=1e-12, atol=1e-6)
+        np.testing.assert_array_equal(rec["q0"], np.asarray(ch.inflow(rec["t"], pa["plant"])))
+    n = 11  # a run length no other test compiles
+    with caplog.at_level(logging.WARNING), jax.log_compiles(True):
+        for rec in recs:
+            runs._signals(rec["t"][:n], rec["states"][:n], as_arrays(rec["params"]))
+    compiled = [r.getMessage() for r in caplog.records if "Compiling" in r.getMessage()]
+    assert len(compiled) == 1 and "jit(_signals)" in compiled[0], compiled
 
 
 def test_short_runs_are_physical(short):

@@ -175,14 +175,16 @@ def run_cases(
     for (controller, dt), group in groups.items():
         plist = [with_fit(case_params(base, entry(c).example, entry(c).model)) for c in group]
         res = simulate_batch(controller, dt, plist, horizon=horizon, window=window)
+        # the batch to numpy once: a case is then a slice of host arrays, not a JAX slice
+        # (one compiled kernel per array shape) per leaf
+        trs, ms = jax.tree.map(np.asarray, res.trajectory), jax.tree.map(np.asarray, res.metrics)
         for i, (c, p) in enumerate(zip(group, plist, strict=True)):
-            tr = jax.tree.map(lambda a, i=i: np.asarray(a[i]), res.trajectory)
-            m = jax.tree.map(lambda a, i=i: np.asarray(a[i]), res.metrics)
+            tr = jax.tree.map(lambda a, i=i: a[i], trs)
+            m = jax.tree.map(lambda a, i=i: a[i], ms)
             pa = as_arrays(p)
-            Ed = np.asarray(nominal_emission(tr.t, pa))
-            e = Ed - np.asarray(emission_factor(tr.states))
+            Ed, E, q0 = (np.asarray(v) for v in _signals(tr.t, tr.states, pa))
+            e = Ed - E
             r2 = np.clip(tr.u[:, 0], 0.0, float(p["plant"]["r2_max"]))
-            q0 = np.asarray(inflow(tr.t, pa["plant"]))
             rec: dict[str, Any] = {
                 "case": c,
                 "params": p,
@@ -212,8 +214,8 @@ def run_cases(
             }
             if dense:
                 td, xd = dense_states(tr.states, tr.u, tr.t, p, dt)
-                Edd = np.asarray(nominal_emission(td, pa))
-                ed = Edd - np.asarray(emission_factor(xd))
+                Edd, Ex, _ = (np.asarray(v) for v in _signals(td, xd, pa))
+                ed = Edd - Ex
                 rec.update(t_dense=td, error_dense=ed, dense=error_stats(td, ed, window))
                 rec["min_density"] = float(xd[:, :4].min())
                 rec["min_speed"] = float(xd[:, 4:].min())
@@ -222,6 +224,13 @@ def run_cases(
                 rec["min_speed"] = float(tr.states[:, 4:].min())
             out[c.name] = rec
     return out
+
+
+@jax.jit
+def _signals(t, states, p) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``E_f^d(t)``, ``E_f`` of the states and ``q0(t)`` along a run, one compiled function per
+    run length (op by op each was a kernel per operation; issue 26)."""
+    return nominal_emission(t, p), emission_factor(states), inflow(t, p["plant"])
 
 
 def case_summary(rec: Mapping[str, Any]) -> dict[str, Any]:

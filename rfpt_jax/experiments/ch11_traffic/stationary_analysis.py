@@ -17,6 +17,19 @@ from rfpt_jax.params import as_arrays
 from rfpt_jax.plants.traffic import R2_MAX, TRUE_PARAMS
 
 
+@jax.jit
+def _fit_slopes(coef, r2, q0):
+    """``d E_f / d r2`` of the fit ``coef`` on the grid ``q0 x r2`` (shape ``(len(q0),
+    len(r2))``), one compiled function (op by op: a kernel per operation; issue 26)."""
+    slope = jax.grad(lambda r, q: ts.eval_fit(coef, q, r))
+    return jax.vmap(jax.vmap(slope, (0, None)), (None, 0))(r2, q0)
+
+
+#: the Jacobians of :func:`jacobian_check`, each compiled once for its grid points
+_jacobian = jax.jit(ts.jacobian)
+_jacobian_11_28 = jax.jit(ts.jacobian_11_28, static_argnames="literal")
+
+
 def stationary_report(p: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The stationary map, its stability, the fits, the inverse and the (11.28) check.
 
@@ -73,9 +86,7 @@ def stationary_report(p: Mapping[str, Any] | None = None) -> dict[str, Any]:
     # monotonicity of the fit on a fine r2 grid
     r2_fine = np.linspace(0.0, R2_MAX, 523)
     slope_fit = np.asarray(
-        jax.vmap(jax.vmap(jax.grad(lambda r, q: ts.eval_fit(coefE, q, r)), (0, None)), (None, 0))(
-            jnp.asarray(r2_fine), jnp.asarray(np.linspace(50.0, 800.0, 151))
-        )
+        _fit_slopes(coefE, jnp.asarray(r2_fine), jnp.asarray(np.linspace(50.0, 800.0, 151)))
     )
     inverse = {
         "r2_from_true_E_f_off_grid": {
@@ -162,10 +173,10 @@ def jacobian_check(p, m: ts.StationaryMap, points=((0, 0), (7, 14), (15, 29))) -
     where = []
     for i, j in points:
         x, q0, r2 = m.state[i, j], m.q0[i], m.r2[j]
-        J_all.append(np.asarray(ts.jacobian(x, q0, r2, p)))
-        hand.append({k: float(v) for k, v in ts.jacobian_11_28(x, q0, r2, p).items()})
+        J_all.append(np.asarray(_jacobian(x, q0, r2, p)))
+        hand.append({k: float(v) for k, v in _jacobian_11_28(x, q0, r2, p).items()})
         literal.append(
-            {k: float(v) for k, v in ts.jacobian_11_28(x, q0, r2, p, literal=True).items()}
+            {k: float(v) for k, v in _jacobian_11_28(x, q0, r2, p, literal=True).items()}
         )
         where.append({"q0": float(q0), "r2": float(r2)})
     entries = {}
