@@ -109,11 +109,12 @@ def test_summary_schema_claims_and_outputs(runs, summ, tmp_path):
 COMPILING = re.compile(r"Compiling (jit\(\w+\))")
 
 
-def test_a_cases_signals_and_stop_are_two_programs(runs, caplog):
-    """A case's per-cycle signals (:func:`R.trajectory_series`) and its stop
-    (:func:`R.case_metrics`) compile two programs for a new cycle count, not a kernel per
-    operation: computed op by op they were about 150 compiles (3-7 s of ``rfpt run ch12-abs``,
-    issue 26).  The numbers are the same as in the fixture's run over the same cycles."""
+def test_a_cases_signals_are_one_program_per_cycle_count(runs, caplog):
+    """A case's per-cycle signals (:func:`R.trajectory_series`) and its metrics
+    (:func:`R.case_metrics`) compile one program for a new cycle count (the stop's, on the
+    final state, is the fixture's), not a kernel per operation: computed op by op, they and
+    the module's other post-processing were 164 compiles in every ``rfpt run ch12-abs``
+    (issue 26).  The numbers are those of the fixture's run over the same cycles."""
     runner, out = runs
     run = out["ex2"]
     n = 1234  # a cycle count no other test compiles for
