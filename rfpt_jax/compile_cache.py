@@ -37,8 +37,11 @@ from jax._src import compilation_cache as _jax_cache
 
 ENV = "RFPT_JAX_CACHE_DIR"
 _OFF = {"", "0", "off", "none", "false", "no"}
-#: executables that took at least this long to compile are cached (JAX's default is 1 s)
-MIN_COMPILE_S = 0.1
+#: executables that took at least this long to compile are cached (JAX's default is 1 s).
+#: Zero: every program, down to the 10-60 ms kernels of a chapter's post-processing, which a
+#: 0.1 s threshold compiled again in every process (``rfpt run ch11-traffic``'s 96 small
+#: programs: 2.5-3 s of a 23 s warm run; ``docs/engine.md``, round 7 of issue 26)
+MIN_COMPILE_S = 0.0
 
 
 def cache_dir() -> Path | None:

@@ -60,6 +60,31 @@ def test_cli_fills_the_cache_and_a_truncated_entry_is_one_line_and_replaced(tmp_
         decompress_executable(e.read_bytes())  # none is left damaged
 
 
+#: a process that enables the cache, compiles one tiny program and says whether it was loaded
+_TINY = """
+import jax, jax.monitoring
+hits = []
+jax.monitoring.register_event_listener(
+    lambda event, **kw: hits.append(event) if event.endswith("/cache_hits") else None
+)
+from rfpt_jax import compile_cache
+compile_cache.enable_compilation_cache()
+print(float(jax.jit(lambda x: 3.0 * x + 1.0)(2.0)), len(hits))
+"""
+
+
+def test_a_program_that_compiles_in_milliseconds_is_cached_too(tmp_path):
+    """``MIN_COMPILE_S = 0``: a program far below JAX's 1 s (and the former 0.1 s) threshold,
+    such as a chapter's post-processing kernels, is written by the first process and loaded by
+    the second instead of compiled again."""
+    env = {**os.environ, ENV: str(tmp_path / "c")}
+    run = lambda: subprocess.run([sys.executable, "-c", _TINY], capture_output=True, text=True,  # noqa: E731
+                                 env=env, timeout=300, check=True).stdout.split()  # fmt: skip
+    assert run() == ["7.0", "0"]
+    assert "jit__lambda" in [p.name.split("-")[0] for p in (tmp_path / "c").glob("*-cache")]
+    assert run() == ["7.0", "1"]
+
+
 def test_gc_paused_restores_the_collector():
     import gc
 
