@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from rfpt_jax import cli, sweep
+from rfpt_jax import cli, compile_cache, sweep
 from rfpt_jax.experiments import get
 from rfpt_jax.experiments.base import simulate_controller
 from rfpt_jax.params import set_path
@@ -267,10 +267,13 @@ def test_sharding_over_two_host_devices_matches(tmp_path, small_run):
     xr.testing.assert_allclose(sharded.drop_attrs(), ds.drop_attrs(), rtol=1e-12)
 
 
-def test_dask_local_cluster_of_two_workers(tmp_path, small_run):
+def test_dask_local_cluster_of_two_workers(tmp_path, small_run, monkeypatch):
+    """Bit for bit the in-process sweep; the workers compile with the persistent cache as this
+    process does, in the directory their environment names (here one of the test's own)."""
     distributed = pytest.importorskip("distributed")
     _, _, ds = small_run
     cfg = sweep.load_config(_write(tmp_path, SMALL))
+    monkeypatch.setenv(compile_cache.ENV, str(tmp_path / "worker-cache"))  # the workers' only
     with (
         distributed.LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
@@ -284,6 +287,7 @@ def test_dask_local_cluster_of_two_workers(tmp_path, small_run):
     # bit for bit: a worker computes a block at the same padded width as this process
     # (sweep.geometry.padded_size), so every number and class is the local one (NaN where it is)
     xr.testing.assert_equal(out.drop_attrs(), ds.drop_attrs())
+    assert list((tmp_path / "worker-cache").glob("jit_one-*-cache")), "workers compiled uncached"
 
 
 def test_report_writes_heatmaps_and_index(tmp_path, small_run):

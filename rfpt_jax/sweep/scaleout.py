@@ -16,8 +16,10 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 
+from rfpt_jax import compile_cache
 from rfpt_jax import sweep as package  # the atlas on first use (rfpt_jax.lazy)
 from rfpt_jax.sweep.config import SweepConfig, SweepConfigError, parse_config
 from rfpt_jax.sweep.engine import batch_function
@@ -29,6 +31,8 @@ from rfpt_jax.usercode import traced
 
 _WORKER_FUNCTIONS: dict[tuple[str, int], Callable] = {}
 #: per worker, the compiled batch function of each (part, batch size)
+_WORKER_CACHE: list = []
+#: per worker, the persistent compilation cache's directory once enabled (``None``: disabled)
 
 
 def _dask_task(
@@ -41,6 +45,7 @@ def _dask_task(
     points: np.ndarray | None = None,
     digest: str | None = None,
     settings: tuple[tuple[str, float | int], ...] = (),
+    cache: bool = False,
 ) -> int:
     """One block on a Dask worker: compile once per worker process, compute, write region.
 
@@ -50,7 +55,15 @@ def _dask_task(
     :meth:`SweepConfig.for_part`) the block belongs to.
     ``digest``: the sweep's identity as the client computed it (:meth:`SweepConfig.digest`);
     a worker that resolves another one (an edited file, another installed version) refuses
-    the block with one line naming what differs, instead of writing a stranger's numbers."""
+    the block with one line naming what differs, instead of writing a stranger's numbers.
+    ``cache``: the client compiles with JAX's persistent compilation cache (``rfpt sweep``
+    does), so the worker does too, in the directory its own environment names
+    (:func:`rfpt_jax.compile_cache.cache_dir`): a second sweep's workers, and those of a local
+    cluster after an in-process sweep of the same blocks, load the block's program instead of
+    compiling it again.  Enabled before the worker's first compile; a worker whose JAX had
+    compiled without it keeps compiling without it."""
+    if cache and not _WORKER_CACHE:
+        _WORKER_CACHE.append(compile_cache.enable_compilation_cache())
     cfg = parse_config(source, reference=reference)
     if controller is not None:  # the part's identity: compared with the client's below
         cfg = cfg.for_part(controller, tuple(tuple(s) for s in settings))
@@ -121,6 +134,7 @@ def _run_dask(cfg, plan, client, progress) -> SweepPlan:
     t0 = time.perf_counter()
     composite = cfg.composite or "controllers" in cfg.source or cfg.part_settings
     part = cfg.controller if composite else None
+    cache = jax.config.jax_compilation_cache_dir is not None
     futures = [
         client.submit(
             _dask_task,
@@ -133,6 +147,7 @@ def _run_dask(cfg, plan, client, progress) -> SweepPlan:
             plan.points,
             cfg.digest(),
             cfg.part_settings,
+            cache,
             pure=False,
         )  # fmt: skip
         for sl in todo
