@@ -34,11 +34,11 @@ DUFFING = {
 
 @pytest.fixture(scope="module")
 def duffing():
-    """The DUFFING problem in reverse mode (its default checkpoint segment, 32 cycles of 1000)
+    """The DUFFING problem in reverse mode (its default checkpoint segment, 25 cycles of 1000)
     and its value-and-gradient, jitted once (one compile) for every test of this module that
     uses it; its value is the objective (finite differences take it too)."""
     pr = tune.build_problem(tune.parse_config(DUFFING | {"gradient": "reverse"}))
-    assert pr.config.checkpoint == 32  # checkpoints are reverse mode's
+    assert pr.config.checkpoint == 25  # checkpoints are reverse mode's
     return pr, jax.jit(jax.value_and_grad(pr.objective))
 
 
@@ -113,8 +113,20 @@ def test_zeta_schedule_gradient_matches_central_differences():
     assert float(g @ d) == pytest.approx(fd, rel=1e-4)
 
 
+def test_default_checkpoint_divides_the_cycles_where_it_can():
+    """``min(ceil(sqrt(n)), 32)``, or the largest divisor of ``n`` down to half of it: then no
+    remainder cycles run after the last segment (a second copy of the cycle to compile)."""
+    got = {n: tune.default_checkpoint(n) for n in (99, 100, 101, 200, 1000, 1009, 6000, 10000)}
+    assert got == {99: 0, 100: 10, 101: 11, 200: 10, 1000: 25, 1009: 32, 6000: 30, 10000: 25}
+    for n in range(100, 3000):
+        b = tune.default_checkpoint(n)
+        target = min(math.isqrt(n - 1) + 1, 32)
+        divisors = [d for d in range(-(-target // 2), target + 1) if n % d == 0]
+        assert b == (max(divisors) if divisors else target), n
+
+
 def test_checkpointing_changes_memory_not_numbers(duffing):
-    ck, ck_value_and_grad = duffing  # checkpoint = 32
+    ck, ck_value_and_grad = duffing  # checkpoint = 25
     plain = tune.build_problem(dataclasses.replace(ck.config, checkpoint=0))
     th = plain.theta0
     # the plain gradient compiled once, as tune.gradient_cost compiles it: its values and its

@@ -412,6 +412,19 @@ SEGMENT_MAX = 32
 
 
 def default_checkpoint(n_cycles: int) -> int:
-    """Cycles per checkpointed segment, ``min(ceil(sqrt(n)), SEGMENT_MAX)`` (0: no
-    checkpointing below 100 cycles)."""
-    return 0 if n_cycles < 100 else min(math.isqrt(n_cycles - 1) + 1, SEGMENT_MAX)
+    """Cycles per checkpointed segment (0: no checkpointing below 100 cycles).
+
+    The target is ``B = min(ceil(sqrt(n)), SEGMENT_MAX)``; the segment is the largest divisor
+    of ``n`` in ``[ceil(B / 2), B]``, and ``B`` itself only when no such divisor exists (a prime
+    ``n``).  A segment that divides ``n`` leaves no remainder cycles after the last segment:
+    those run in a loop of their own (:func:`rfpt_jax.loop.simulate`), a second copy of the
+    cycle, of its transpose and of its inner loops in the gradient's program, which took
+    a third to a half of its compile (``docs/engine.md``, round 7 of issue 26).  The memory,
+    ``O(n / B + B)`` carries, stays within a few percent."""
+    if n_cycles < 100:
+        return 0
+    target = min(math.isqrt(n_cycles - 1) + 1, SEGMENT_MAX)
+    for b in range(target, (target + 1) // 2 - 1, -1):
+        if n_cycles % b == 0:
+            return b
+    return target
