@@ -639,8 +639,12 @@ def simulate(
     def block(carry, b):
         n0 = b * save_every
         carry, record = cycle(n0, carry)
-        # static bounds: reverse mode cannot go through a fori_loop with traced bounds
-        carry = jax.lax.fori_loop(0, save_every - 1, lambda k, c: cycle(n0 + 1 + k, c)[0], carry)
+        if save_every > 1:  # (a loop of no cycles would still be traced and lowered: the
+            # whole cycle a second time, in every saving program of the default save_every=1)
+            # static bounds: reverse mode cannot go through a fori_loop with traced bounds
+            carry = jax.lax.fori_loop(
+                0, save_every - 1, lambda k, c: cycle(n0 + 1 + k, c)[0], carry
+            )
         return carry, record
 
     carry, rec = jax.lax.scan(block, carry0, jnp.arange(n_cycles // save_every))

@@ -43,6 +43,7 @@ def with_g2(params, **kw):
 def run_fn(name, n_cycles, **kw):
     """``params -> SimResult`` for controller ``name`` of ch6 (not jitted)."""
     controller = EXP.controllers[name]()
+    kw = {"error_fn": EXP.error_fn} | kw
 
     def run(p):
         return rfpt_jax.simulate(
@@ -52,7 +53,6 @@ def run_fn(name, n_cycles, **kw):
             EXP.initial_state(p),
             dt_cycle=DT,
             n_cycles=n_cycles,
-            error_fn=EXP.error_fn,
             **kw,
         )
 
@@ -330,6 +330,26 @@ def test_save_false_same_metrics_and_save_every():
     assert run_k.trajectory.t.shape == (60,)
     for a, b in zip(run_k.trajectory, run_all.trajectory, strict=True):
         np.testing.assert_allclose(a, b[::5], rtol=1e-13, atol=0)
+
+
+def test_saving_loop_traces_the_cycle_once():
+    """With ``save_every = 1`` (``rfpt run``'s default) the saving loop traces the cycle as
+    often as the metrics-only loop: no loop of zero further cycles (which JAX would trace and
+    lower, a second copy of the whole cycle) follows the recorded one."""
+    calls = []
+
+    def counted(t, x, p):
+        calls.append(1)
+        return EXP.error_fn(t, x, p)
+
+    counts = {}
+    layouts = {"saving": {}, "metrics only": {"save": False}, "every 5": {"save_every": 5}}
+    for label, kw in layouts.items():
+        calls.clear()
+        jax.make_jaxpr(run_fn("C6", 10, **(kw | {"error_fn": counted})))(PARAMS)
+        counts[label] = len(calls)
+    assert counts["saving"] == counts["metrics only"], counts
+    assert counts["every 5"] > counts["saving"], counts  # the recorded cycle and the other four
 
 
 def test_bad_save_every_rejected():
