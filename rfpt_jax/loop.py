@@ -615,7 +615,8 @@ def simulate(
 
             carry, _ = jax.lax.scan(segment, carry0, jnp.arange(n_seg))
             n0 = n_seg * checkpoint
-            carry = jax.lax.fori_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
+            if rest:  # (a loop of no cycles is traced, lowered and transposed all the same)
+                carry = jax.lax.fori_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
             return SimResult(None, fix(carry[-1]), frozen(carry[0], carry[1]))
         else:
             # the cycles certainly before the window run in a loop of their own that writes

@@ -332,10 +332,11 @@ def test_save_false_same_metrics_and_save_every():
         np.testing.assert_allclose(a, b[::5], rtol=1e-13, atol=0)
 
 
-def test_saving_loop_traces_the_cycle_once():
+def test_saving_and_checkpointed_loops_trace_the_cycle_once():
     """With ``save_every = 1`` (``rfpt run``'s default) the saving loop traces the cycle as
     often as the metrics-only loop: no loop of zero further cycles (which JAX would trace and
-    lower, a second copy of the whole cycle) follows the recorded one."""
+    lower, a second copy of the whole cycle) follows the recorded one.  Nor does one follow
+    checkpointed segments that divide the run (the tune's default, ``default_checkpoint``)."""
     calls = []
 
     def counted(t, x, p):
@@ -343,13 +344,16 @@ def test_saving_loop_traces_the_cycle_once():
         return EXP.error_fn(t, x, p)
 
     counts = {}
-    layouts = {"saving": {}, "metrics only": {"save": False}, "every 5": {"save_every": 5}}
+    layouts = {"saving": {}, "metrics only": {"save": False}, "every 5": {"save_every": 5},
+               "segments of 5": {"save": False, "checkpoint": 5},
+               "segments of 3": {"save": False, "checkpoint": 3}}  # fmt: skip
     for label, kw in layouts.items():
         calls.clear()
         jax.make_jaxpr(run_fn("C6", 10, **(kw | {"error_fn": counted})))(PARAMS)
         counts[label] = len(calls)
-    assert counts["saving"] == counts["metrics only"], counts
+    assert counts["saving"] == counts["metrics only"] == counts["segments of 5"], counts
     assert counts["every 5"] > counts["saving"], counts  # the recorded cycle and the other four
+    assert counts["segments of 3"] > counts["segments of 5"], counts  # and the 10th cycle
 
 
 def test_bad_save_every_rejected():
