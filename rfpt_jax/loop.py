@@ -607,50 +607,43 @@ def simulate(
 
             @jax.checkpoint
             def segment(c, s):
-                n0 = s * checkpoint  # static loop bounds: reverse mode goes through them
-                seg = jax.lax.fori_loop(
-                    0, checkpoint, lambda k, c: body(n0 + k, c), c, unroll=min(unroll, checkpoint)
-                )
-                return seg, None
+                n0 = s * checkpoint
+                return _cycle_loop(0, checkpoint, lambda k, c: body(n0 + k, c), c, unroll), None
 
             carry, _ = jax.lax.scan(segment, carry0, jnp.arange(n_seg))
             n0 = n_seg * checkpoint
-            if rest:  # (a loop of no cycles is traced, lowered and transposed all the same)
-                carry = jax.lax.fori_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
+            carry = _cycle_loop(0, rest, lambda k, c: body(n0 + k, c), carry)
             return SimResult(None, fix(carry[-1]), frozen(carry[0], carry[1]))
         else:
             # the cycles certainly before the window run in a loop of their own that writes
             # none of the window's metrics (issue 26: fewer per-point arrays per cycle)
             n_pre = _cycles_before_window(t0, dt_cycle, window, n_cycles) if split_window else 0
-            carry = carry0
-            if n_pre:
-                carry = jax.lax.fori_loop(
-                    0,
-                    n_pre,
-                    lambda n, c: cycle(n, c, windowed=False)[0],
-                    carry,
-                    unroll=min(unroll, n_pre),
-                )
-            if n_pre < n_cycles:
-                carry = jax.lax.fori_loop(
-                    n_pre, n_cycles, body, carry, unroll=min(unroll, n_cycles - n_pre)
-                )
+            carry = _cycle_loop(
+                0, n_pre, lambda n, c: cycle(n, c, windowed=False)[0], carry0, unroll
+            )
+            carry = _cycle_loop(n_pre, n_cycles, body, carry, unroll)
         return SimResult(None, fix(carry[-1]), frozen(carry[0], carry[1]))
 
     def block(carry, b):
         n0 = b * save_every
-        carry, record = cycle(n0, carry)
-        if save_every > 1:  # (a loop of no cycles would still be traced and lowered: the
-            # whole cycle a second time, in every saving program of the default save_every=1)
-            # static bounds: reverse mode cannot go through a fori_loop with traced bounds
-            carry = jax.lax.fori_loop(
-                0, save_every - 1, lambda k, c: cycle(n0 + 1 + k, c)[0], carry
-            )
-        return carry, record
+        carry, record = cycle(n0, carry)  # then the block's other save_every - 1 cycles
+        return _cycle_loop(0, save_every - 1, lambda k, c: cycle(n0 + 1 + k, c)[0], carry), record
 
     carry, rec = jax.lax.scan(block, carry0, jnp.arange(n_cycles // save_every))
     traj = Trajectory(*rec)
     return SimResult(traj, fix(carry[-1]), frozen(carry[0], carry[1]))
+
+
+def _cycle_loop(lower: int, upper: int, body: Callable, carry: Any, unroll: int = 1) -> Any:
+    """``lax.fori_loop(lower, upper, body, carry)`` over the cycles ``lower .. upper - 1``, with
+    ``unroll`` capped at their number, and no loop at all when there are none: JAX traces and
+    lowers the body of a loop of no iterations all the same, and reverse mode transposes it, a
+    whole extra copy of the cycle in the program (``docs/engine.md``, round 7 of issue 26).
+    The bounds are static: reverse mode cannot go through a ``fori_loop`` with traced ones."""
+    n = upper - lower
+    if n <= 0:
+        return carry
+    return jax.lax.fori_loop(lower, upper, body, carry, unroll=min(unroll, n))
 
 
 def _carry_from_params(carry: Any, params: Mapping[str, Any]) -> Any:
