@@ -8,6 +8,7 @@ shared file system).  ``distributed`` is the optional extra ``rfpt_jax[dask]``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -31,8 +32,8 @@ from rfpt_jax.usercode import traced
 
 _WORKER_FUNCTIONS: dict[tuple[str, int], Callable] = {}
 #: per worker, the compiled batch function of each (part, batch size)
-_WORKER_CACHE: list = []
-#: per worker, the persistent compilation cache's directory once enabled (``None``: disabled)
+#: a worker's persistent compilation cache, enabled at its first block that asks for it
+_enable_worker_cache = functools.cache(compile_cache.enable_compilation_cache)
 
 
 def _dask_task(
@@ -62,8 +63,8 @@ def _dask_task(
     cluster after an in-process sweep of the same blocks, load the block's program instead of
     compiling it again.  Enabled before the worker's first compile; a worker whose JAX had
     compiled without it keeps compiling without it."""
-    if cache and not _WORKER_CACHE:
-        _WORKER_CACHE.append(compile_cache.enable_compilation_cache())
+    if cache:
+        _enable_worker_cache()
     cfg = parse_config(source, reference=reference)
     if controller is not None:  # the part's identity: compared with the client's below
         cfg = cfg.for_part(controller, tuple(tuple(s) for s in settings))
